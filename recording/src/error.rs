@@ -1,0 +1,58 @@
+//! The one error type of the `recording` crate.
+
+use std::path::PathBuf;
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("cannot read {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+
+    #[error("{path} is empty")]
+    EmptyFile { path: PathBuf },
+
+    #[error("not an MCAP file (first bytes {found:02x?}, expected the MCAP magic)")]
+    NotMcap { found: Vec<u8> },
+
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+
+    #[error("unsupported chunk compression {compression:?}")]
+    UnknownCompression { compression: String },
+
+    /// A CDR or protobuf buffer ended before a field could be read.
+    #[error("{what}: needs {needed} bytes at offset {offset}, buffer has {len}")]
+    Truncated { what: String, offset: usize, needed: usize, len: usize },
+
+    /// A value in a message is impossible (a negative size, an absurd length, an unknown enum).
+    #[error("{what}: invalid value {value}")]
+    InvalidValue { what: String, value: String },
+
+    #[error("PointCloud2 field {field:?} (offset {offset}, {size} bytes) overruns point_step {point_step}")]
+    FieldOverrunsPoint { field: String, offset: u32, size: u32, point_step: u32 },
+
+    #[error("point cloud layout: {0}")]
+    BadLayout(String),
+
+    #[error("unsupported image encoding {encoding:?}")]
+    UnsupportedEncoding { encoding: String },
+
+    #[error("no decoder for schema {schema:?} with message encoding {encoding:?}")]
+    UnsupportedSchema { schema: String, encoding: String },
+
+    #[error("ros2msg schema text of {schema:?}: {reason}")]
+    BadSchemaText { schema: String, reason: String },
+
+    #[error("topic {topic:?} not found in the recording")]
+    MissingTopic { topic: String },
+
+    #[error("MCAP write: {0}")]
+    Write(String),
+}
+
+impl Error {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}

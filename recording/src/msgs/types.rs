@@ -1,0 +1,165 @@
+//! Typed messages, independent of their wire encoding (ROS 2 CDR or Foxglove protobuf).
+//! Large byte blobs borrow from the message buffer (`&'a [u8]`): decoding copies no pixels or points.
+
+use glam::{DQuat, DVec3};
+use humanoidpano::Isometry3;
+use serde::{Deserialize, Serialize};
+
+/// `std_msgs/Header` without the ROS 1 seq: stamp in ns since the epoch and frame.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp_ns: u64,
+    pub frame_id: String,
+}
+
+/// `sensor_msgs/msg/CompressedImage` and `foxglove.CompressedImage`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompressedImage<'a> {
+    pub header: Header,
+    /// "jpeg", "png", or ROS's "rgb8; jpeg compressed bgr8" style strings.
+    pub format: String,
+    pub data: &'a [u8],
+}
+
+/// `sensor_msgs/msg/Image` and `foxglove.RawImage`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    /// rgb8, bgr8, rgba8, bgra8, mono8, mono16, 16UC1, 32FC1 (as in `sensor_msgs/image_encodings.hpp`).
+    pub encoding: String,
+    pub is_bigendian: bool,
+    /// Bytes per row, at least `width * bytes_per_pixel`.
+    pub step: u32,
+    pub data: &'a [u8],
+}
+
+/// Datatype of a point field (the `sensor_msgs/PointField` constants, plus 64-bit ints from
+/// `foxglove.PackedElementField`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum FieldType {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+    I64,
+    U64,
+}
+
+impl FieldType {
+    pub fn size(self) -> u32 {
+        match self {
+            FieldType::I8 | FieldType::U8 => 1,
+            FieldType::I16 | FieldType::U16 => 2,
+            FieldType::I32 | FieldType::U32 | FieldType::F32 => 4,
+            FieldType::F64 | FieldType::I64 | FieldType::U64 => 8,
+        }
+    }
+}
+
+/// `sensor_msgs/msg/PointField` (`count` elements of `datatype` at `offset`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: FieldType,
+    pub count: u32,
+}
+
+/// `sensor_msgs/msg/PointCloud2`; `foxglove.PointCloud` decodes to this too (height 1, its pose folded
+/// into `pose` and its `point_stride` as `point_step`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointCloud2<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    pub data: &'a [u8],
+    pub is_dense: bool,
+    /// `foxglove.PointCloud.pose` (frame_from_points); identity for ROS clouds.
+    pub pose: Isometry3,
+}
+
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    pub x_offset: u32,
+    pub y_offset: u32,
+    pub height: u32,
+    pub width: u32,
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+    pub binning_x: u32,
+    pub binning_y: u32,
+    pub roi: RegionOfInterest,
+}
+
+/// One `geometry_msgs/TransformStamped`: `parent_from_child` at `header.stamp_ns`
+/// (`header.frame_id` = parent).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub parent_from_child: Isometry3,
+}
+
+impl TransformStamped {
+    pub fn new(stamp_ns: u64, parent: &str, child: &str, translation: DVec3, rotation: DQuat) -> Self {
+        Self {
+            header: Header { stamp_ns, frame_id: parent.to_owned() },
+            child_frame_id: child.to_owned(),
+            parent_from_child: Isometry3::new(rotation, translation),
+        }
+    }
+}
+
+/// `tf2_msgs/msg/TFMessage`, `foxglove.FrameTransform` (one) and `foxglove.FrameTransforms`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `livox_ros_driver2/msg/CustomPoint`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LivoxPoint {
+    /// ns after the message's `timebase`.
+    pub offset_time: u32,
+    pub x: f32,
+    pub y: f32,
+    pub z: f32,
+    pub reflectivity: u8,
+    pub tag: u8,
+    pub line: u8,
+}
+
+/// `livox_ros_driver2/msg/CustomMsg`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LivoxCustomMsg {
+    pub header: Header,
+    /// Absolute time of the first point, ns.
+    pub timebase: u64,
+    pub point_num: u32,
+    pub lidar_id: u8,
+    pub rsvd: [u8; 3],
+    pub points: Vec<LivoxPoint>,
+}
