@@ -1,8 +1,11 @@
 //! The HumanoidPano perception system (panoramic camera + LiDAR -> BEV semantic map).
 //! Owns geometry, the BEV grid, metrics and augmentation; must not know about UI or file formats.
 
+pub mod classes;
+pub mod equirect;
 pub mod geometry;
 pub mod lidar;
 
+pub use equirect::{Equirect, SphericalCoords};
 pub use geometry::Isometry3;
 pub use lidar::{LidarPoint, LidarScan};
