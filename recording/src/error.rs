@@ -47,6 +47,18 @@ pub enum Error {
     #[error("topic {topic:?} not found in the recording")]
     MissingTopic { topic: String },
 
+    #[error("{path} is truncated: only the first {readable_bytes} of {total_bytes} bytes hold whole records")]
+    TruncatedFile { path: PathBuf, readable_bytes: u64, total_bytes: u64 },
+
+    #[error("chunk at byte {chunk_offset}: CRC mismatch (saved {saved:#010x}, calculated {calculated:#010x})")]
+    BadChunkCrc { chunk_offset: u64, saved: u32, calculated: u32 },
+
+    #[error("corrupt record at byte {offset}: {reason}")]
+    CorruptRecord { offset: u64, reason: String },
+
+    #[error("no transform {target}_from_{source_frame}: {reason}")]
+    NoTransform { target: String, source_frame: String, reason: String },
+
     #[error("MCAP write: {0}")]
     Write(String),
 }
