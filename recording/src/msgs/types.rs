@@ -163,3 +163,85 @@ pub struct LivoxCustomMsg {
     pub rsvd: [u8; 3],
     pub points: Vec<LivoxPoint>,
 }
+
+/// `humanoidpano_msgs/msg/BevMap` (`recording/msg/BevMap.msg`): a BEV semantic map, ground truth or
+/// prediction. Per-cell arrays are row-major, row 0 first, `rows * cols` long (or empty where allowed).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BevMap {
+    /// Stamp of the panorama frame; `frame_id` is the parent of `parent_from_bev` (e.g. `odom`), may be empty.
+    pub header: Header,
+    /// Frame of the grid itself, normally `bev`.
+    pub map_frame_id: String,
+    /// Pose of the map frame's origin in `header.frame_id`, when known.
+    pub parent_from_bev: Option<Isometry3>,
+    pub rows: u32,
+    pub cols: u32,
+    pub resolution_m: f32,
+    /// Class ids (conventions.md), `rows * cols`.
+    pub labels: Vec<u8>,
+    /// 1 where the cell got at least one depth point, `rows * cols`; empty means every cell is observed.
+    pub observed: Vec<u8>,
+    /// Maximum z in the map frame per cell, metres (NaN where unobserved); may be empty.
+    pub heights: Vec<f32>,
+    /// Maximum softmax probability per cell of a prediction; empty when absent (ground truth).
+    pub confidence: Vec<f32>,
+}
+
+impl BevMap {
+    /// Number of cells, `rows * cols`.
+    pub fn cell_count(&self) -> usize {
+        self.rows as usize * self.cols as usize
+    }
+
+    /// Index of cell (row, col) in the per-cell arrays, `None` outside the grid.
+    pub fn index(&self, row: u32, col: u32) -> Option<usize> {
+        (row < self.rows && col < self.cols).then(|| row as usize * self.cols as usize + col as usize)
+    }
+
+    /// Whether cell `index` was observed (an empty mask means all cells were).
+    pub fn is_observed(&self, index: usize) -> bool {
+        self.observed.is_empty() || self.observed.get(index).is_some_and(|&m| m != 0)
+    }
+}
+
+/// `humanoidpano_msgs/msg/SdaQuery`: one BEV query traced through spherical deformable attention.
+/// The per-sample vectors hold `num_heads * num_points` entries of the trace, head-major.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SdaQuery {
+    pub layer: u32,
+    pub row: u32,
+    pub col: u32,
+    /// P of Eq. 2: the cell's 3-D reference point in `bev`, metres.
+    pub point_bev_m: [f32; 3],
+    /// S of Eq. 2: azimuth atan2(y, x).
+    pub phi_rad: f32,
+    /// S of Eq. 2: polar angle from +z.
+    pub theta_rad: f32,
+    /// SGC offset added to phi (Eq. 3-4).
+    pub dphi_rad: f32,
+    /// SGC offset added to theta (Eq. 3-4).
+    pub dtheta_rad: f32,
+    /// Reference location on the feature map, feature pixels.
+    pub ref_u_px: f32,
+    pub ref_v_px: f32,
+    /// Sampling location per head x point (entry `h * num_points + k`), feature pixels.
+    pub sample_u_px: Vec<f32>,
+    pub sample_v_px: Vec<f32>,
+    /// Attention weight per head x point.
+    pub weights: Vec<f32>,
+}
+
+/// `humanoidpano_msgs/msg/SdaTrace` (`recording/msg/SdaTrace.msg`): the attention trace of one frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SdaTrace {
+    /// Stamp of the panorama frame; `frame_id` is the frame of `point_bev_m` (normally `bev`).
+    pub header: Header,
+    /// Model / config name.
+    pub model: String,
+    pub num_layers: u32,
+    pub num_heads: u32,
+    pub num_points: u32,
+    pub feature_width: u32,
+    pub feature_height: u32,
+    pub queries: Vec<SdaQuery>,
+}
