@@ -859,7 +859,7 @@ impl IndexBuilder<'_> {
                     Ok(())
                 }
                 op::FOOTER => {
-                    clean_end = true;
+                    clean_end = bytes.get(next as usize..) == Some(&MAGIC[..]);
                     Ok(())
                 }
                 // Indexes, statistics, data end, summary offsets and unknown opcodes need no action.

@@ -1,0 +1,243 @@
+//! The MCAP container on good and damaged files: indexed vs linear opening agree, seeks are exact,
+//! and truncation, bad CRCs, unknown compression, empty and non-MCAP files give typed errors or a
+//! recovered prefix (said so), never a panic.
+
+use std::collections::BTreeMap;
+
+use mcap::{Compression, WriteOptions, records::MessageHeader};
+use recording::{
+    Error,
+    file::{Damage, OpenOptions, Recording},
+};
+
+const TOPICS: [&str; 2] = ["/a", "/b"];
+
+/// `count` messages on two channels (channel b at every third stamp), payload = the index as text.
+fn write_mcap(options: WriteOptions, count: u64) -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    {
+        let mut writer = mcap::Writer::with_options(&mut out, options.profile("ros2")).unwrap();
+        let schema = writer.add_schema("test_msgs/msg/Blob", "ros2msg", b"uint8[] data").unwrap();
+        let channels: Vec<u16> =
+            TOPICS.iter().map(|t| writer.add_channel(schema, t, "cdr", &BTreeMap::new()).unwrap()).collect();
+        for i in 0..count {
+            let channel = if i % 3 == 2 { channels[1] } else { channels[0] };
+            let header = MessageHeader {
+                channel_id: channel,
+                sequence: i as u32,
+                log_time: 1_000_000_000 + i * 10_000_000,
+                publish_time: 1_000_000_000 + i * 10_000_000,
+            };
+            writer.write_to_known_channel(&header, format!("message {i:06}").as_bytes()).unwrap();
+        }
+        let mut metadata = BTreeMap::new();
+        metadata.insert("k".to_owned(), "v".to_owned());
+        writer.write_metadata(&mcap::records::Metadata { name: "hpano.test".into(), metadata }).unwrap();
+        writer.finish().unwrap();
+    }
+    out.into_inner()
+}
+
+fn chunked(compression: Option<Compression>) -> WriteOptions {
+    WriteOptions::new().compression(compression).chunk_size(Some(2048))
+}
+
+fn payloads(recording: &Recording) -> Vec<(String, u64, Vec<u8>)> {
+    recording
+        .all_messages()
+        .iter()
+        .map(|m| {
+            let raw = recording.read(m).unwrap();
+            (raw.channel.topic.clone(), raw.log_time_ns, raw.data.to_vec())
+        })
+        .collect()
+}
+
+#[test]
+fn indexed_and_linear_opening_agree_for_every_layout() {
+    let layouts = [
+        ("zstd", chunked(Some(Compression::Zstd))),
+        ("lz4", chunked(Some(Compression::Lz4))),
+        ("none", chunked(None)),
+        ("unchunked", WriteOptions::new().use_chunks(false)),
+        ("no message index", chunked(Some(Compression::Zstd)).emit_message_indexes(false)),
+        (
+            "no summary",
+            chunked(Some(Compression::Zstd)).emit_summary_records(false).emit_chunk_indexes(false),
+        ),
+    ];
+    for (name, options) in layouts {
+        let bytes = write_mcap(options, 500);
+        let indexed = Recording::from_bytes(bytes.clone(), OpenOptions::default()).unwrap();
+        let linear =
+            Recording::from_bytes(bytes, OpenOptions { force_linear_scan: true, strict: true }).unwrap();
+        assert!(indexed.report().damage.is_empty(), "{name}: {:?}", indexed.report().damage);
+        assert_eq!(indexed.report().profile, "ros2", "{name}");
+        let got = payloads(&indexed);
+        assert_eq!(got.len(), 500, "{name}");
+        assert_eq!(got, payloads(&linear), "{name}");
+        assert_eq!(got[7].2, b"message 000007", "{name}");
+        let (_, a) = indexed.channel_by_topic("/a").unwrap();
+        assert_eq!(a.message_count, 334, "{name}");
+        assert_eq!(a.schema_name(), "test_msgs/msg/Blob", "{name}");
+        assert_eq!(indexed.metadata_named("hpano.test").unwrap()["k"], "v", "{name}");
+        assert_eq!(linear.metadata_named("hpano.test").unwrap()["k"], "v", "{name}");
+    }
+    let summary_used =
+        Recording::from_bytes(write_mcap(chunked(Some(Compression::Zstd)), 50), OpenOptions::default())
+            .unwrap();
+    assert!(summary_used.report().used_summary);
+}
+
+#[test]
+fn seek_finds_the_message_at_or_before_a_time() {
+    let recording =
+        Recording::from_bytes(write_mcap(chunked(Some(Compression::Zstd)), 300), OpenOptions::default())
+            .unwrap();
+    let (b, info) = recording.channel_by_topic("/b").unwrap();
+    // Channel b holds i = 2, 5, 8, ... at 1 s + i * 10 ms.
+    let at = |i: u64| 1_000_000_000 + i * 10_000_000;
+    assert!(recording.message_at_or_before(b, at(1)).is_none());
+    assert_eq!(recording.message_at_or_before(b, at(2)).unwrap().log_time_ns, at(2));
+    assert_eq!(recording.message_at_or_before(b, at(4)).unwrap().log_time_ns, at(2));
+    assert_eq!(recording.message_at_or_before(b, u64::MAX).unwrap().log_time_ns, at(299));
+    assert_eq!(recording.message_nearest(b, at(4)).unwrap().log_time_ns, at(5));
+    let raw = recording.read(recording.message_at_or_before(b, at(100)).unwrap()).unwrap();
+    assert_eq!(&*raw.data, b"message 000098");
+    assert_eq!(raw.sequence, 98);
+    let rate = info.mean_rate_hz().unwrap();
+    assert!((rate - 100.0 / 3.0).abs() < 1e-6, "{rate}");
+}
+
+#[test]
+fn truncated_file_recovers_its_prefix_and_says_so() {
+    let bytes = write_mcap(chunked(Some(Compression::Zstd)), 2000);
+    for keep in [bytes.len() - 5, bytes.len() * 2 / 3, bytes.len() / 3, 40] {
+        let cut = bytes[..keep].to_vec();
+        let recording = Recording::from_bytes(cut.clone(), OpenOptions::default()).unwrap();
+        let damage = &recording.report().damage;
+        let truncated = damage.iter().find_map(|d| match d {
+            Damage::Truncated { readable_bytes, total_bytes } => Some((*readable_bytes, *total_bytes)),
+            _ => None,
+        });
+        let (readable, total) = truncated.unwrap_or_else(|| panic!("no truncation reported: {damage:?}"));
+        assert_eq!(total, keep as u64);
+        assert!(readable <= total);
+        // Every recovered message reads back intact and in order.
+        let got = payloads(&recording);
+        for (topic, _, data) in &got {
+            assert!(TOPICS.contains(&topic.as_str()));
+            assert!(data.starts_with(b"message "));
+        }
+        if keep > bytes.len() / 2 {
+            assert!(got.len() > 500, "only {} recovered from {keep} bytes", got.len());
+        }
+        let strict = Recording::from_bytes(cut, OpenOptions { strict: true, ..Default::default() });
+        assert!(matches!(strict, Err(Error::TruncatedFile { .. })), "{strict:?}");
+    }
+}
+
+/// Offset of the first chunk record's compression string, found by walking the records.
+fn first_chunk(bytes: &[u8]) -> usize {
+    let mut offset = 8;
+    loop {
+        let len = u64::from_le_bytes(bytes[offset + 1..offset + 9].try_into().unwrap()) as usize;
+        if bytes[offset] == 0x06 {
+            return offset;
+        }
+        offset += 9 + len;
+    }
+}
+
+#[test]
+fn bad_chunk_crc_is_a_typed_error() {
+    let mut bytes = write_mcap(chunked(None), 200);
+    let chunk = first_chunk(&bytes);
+    // Uncompressed chunk: flip a byte of a message payload far inside the records.
+    let name_len = u32::from_le_bytes(bytes[chunk + 9 + 28..chunk + 9 + 32].try_into().unwrap()) as usize;
+    let records = chunk + 9 + 32 + name_len + 8;
+    let target = records + 200;
+    bytes[target] ^= 0x55;
+    let indexed = Recording::from_bytes(bytes.clone(), OpenOptions::default()).unwrap();
+    let first = indexed.all_messages()[0];
+    assert!(matches!(indexed.read(&first), Err(Error::BadChunkCrc { .. })), "{:?}", indexed.read(&first));
+    let linear =
+        Recording::from_bytes(bytes.clone(), OpenOptions { force_linear_scan: true, strict: false }).unwrap();
+    assert!(
+        linear
+            .report()
+            .damage
+            .iter()
+            .any(|d| matches!(d, Damage::SkippedChunk { reason, .. } if reason.contains("CRC"))),
+        "{:?}",
+        linear.report().damage
+    );
+    assert!(linear.all_messages().len() < 200);
+    let strict = Recording::from_bytes(bytes, OpenOptions { force_linear_scan: true, strict: true });
+    assert!(strict.is_err());
+}
+
+#[test]
+fn unknown_compression_is_a_typed_error() {
+    let mut bytes = write_mcap(chunked(Some(Compression::Zstd)), 100);
+    let chunk = first_chunk(&bytes);
+    let name = chunk + 9 + 32;
+    assert_eq!(&bytes[name..name + 4], b"zstd");
+    bytes[name..name + 4].copy_from_slice(b"brot");
+    let indexed = Recording::from_bytes(bytes.clone(), OpenOptions::default()).unwrap();
+    let first = indexed.all_messages()[0];
+    match indexed.read(&first) {
+        Err(Error::UnknownCompression { compression }) => assert_eq!(compression, "brot"),
+        other => panic!("{other:?}"),
+    }
+    let linear =
+        Recording::from_bytes(bytes, OpenOptions { force_linear_scan: true, strict: false }).unwrap();
+    assert!(linear.report().damage.iter().any(|d| format!("{d}").contains("brot")));
+}
+
+#[test]
+fn empty_and_non_mcap_files_are_typed_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    assert!(matches!(Recording::open(&empty), Err(Error::EmptyFile { .. })));
+    let text = dir.path().join("notes.mcap");
+    std::fs::write(&text, b"this is a text file, not a recording\n").unwrap();
+    let err = Recording::open(&text).unwrap_err();
+    assert!(matches!(err, Error::NotMcap { .. }));
+    assert!(err.to_string().contains("not an MCAP file"));
+    assert!(matches!(Recording::open(dir.path().join("missing.mcap")), Err(Error::Io { .. })));
+}
+
+#[test]
+fn opening_never_modifies_the_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("walk.mcap");
+    let bytes = write_mcap(chunked(Some(Compression::Zstd)), 100);
+    std::fs::write(&path, &bytes).unwrap();
+    let recording = Recording::open(&path).unwrap();
+    assert_eq!(payloads(&recording).len(), 100);
+    drop(recording);
+    assert_eq!(std::fs::read(&path).unwrap(), bytes);
+}
+
+#[test]
+fn random_corruption_never_panics() {
+    let bytes = write_mcap(chunked(Some(Compression::Zstd)), 300);
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    for _ in 0..300 {
+        let mut damaged = bytes.clone();
+        for _ in 0..4 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let at = (state as usize) % damaged.len();
+            damaged[at] = (state >> 32) as u8;
+        }
+        if let Ok(recording) = Recording::from_bytes(damaged, OpenOptions::default()) {
+            for message in recording.all_messages() {
+                let _ = recording.read(&message).map(|m| m.data.len());
+            }
+        }
+    }
+}
