@@ -3,9 +3,14 @@
 
 pub mod classes;
 pub mod equirect;
+pub mod error;
+pub mod fastmath;
 pub mod geometry;
+pub mod image;
 pub mod lidar;
+pub mod projection;
 
 pub use equirect::{Equirect, SphericalCoords};
+pub use error::{Error, Result};
 pub use geometry::Isometry3;
 pub use lidar::{LidarPoint, LidarScan};
