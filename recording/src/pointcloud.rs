@@ -271,26 +271,31 @@ fn offset_from_absolute_ns(absolute_ns: f64, stamp_ns: u64) -> i64 {
 }
 
 fn decode_livox_row(row: &[u8], stamp_ns: u64, points: &mut Vec<LidarPoint>) {
-    let f32_at = |p: &[u8], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
-    let f64_at = |p: &[u8], o: usize| {
-        f64::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5], p[o + 6], p[o + 7]])
-    };
-    let first_time = row.chunks_exact(26).map(|p| f64_at(p, 18)).find(|t| t.is_finite());
+    // Fixed-size chunks make every byte index below a constant, so the loop has no bounds checks.
+    let (chunks, _) = row.as_chunks::<26>();
+    let f32_at = |p: &[u8; 26], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
+    let f64_at = |p: &[u8; 26]| f64::from_le_bytes([p[18], p[19], p[20], p[21], p[22], p[23], p[24], p[25]]);
+    let first_time = chunks.iter().map(f64_at).find(|t| t.is_finite());
     let scale = match first_time.map(|t| absolute_unit(t, stamp_ns)) {
         Some(AbsoluteUnit::Seconds) => 1e9,
         _ => 1.0,
     };
-    // Times stay in i64 here (the i128 path costs a third of the throughput); a stamp beyond i64::MAX ns
-    // (year 2262) saturates like the times do.
+    // Times stay in i64 here (i128 arithmetic would slow the loop); a stamp beyond i64::MAX ns (year 2262)
+    // saturates like the times do.
     let stamp = i64::try_from(stamp_ns).unwrap_or(i64::MAX);
-    points.extend(row.chunks_exact(26).filter_map(|p| {
+    points.reserve(chunks.len());
+    for p in chunks {
         let position = Vec3::new(f32_at(p, 0), f32_at(p, 4), f32_at(p, 8));
         if !position.is_finite() {
-            return None;
+            continue;
         }
-        let time_ns = (f64_at(p, 18) * scale) as i64;
-        Some(LidarPoint { position, intensity: f32_at(p, 12), time_offset_ns: time_ns.saturating_sub(stamp) })
-    }));
+        let time_ns = (f64_at(p) * scale) as i64;
+        points.push(LidarPoint {
+            position,
+            intensity: f32_at(p, 12),
+            time_offset_ns: time_ns.saturating_sub(stamp),
+        });
+    }
 }
 
 /// Reads one scalar as f64 (64-bit integers lose precision above 2^53, which no coordinate reaches).
