@@ -38,6 +38,10 @@ pub enum Error {
     #[error("unsupported image encoding {encoding:?}")]
     UnsupportedEncoding { encoding: String },
 
+    /// The bytes of a compressed image (JPEG, PNG) could not be decoded.
+    #[error("cannot decode {format} image: {reason}")]
+    ImageDecode { format: String, reason: String },
+
     #[error("no decoder for schema {schema:?} with message encoding {encoding:?}")]
     UnsupportedSchema { schema: String, encoding: String },
 
