@@ -127,45 +127,84 @@ impl Projector {
     /// Projects one point given in the LiDAR frame.
     #[inline(always)]
     pub fn project_point(&self, point_in_lidar: Vec3, intensity: f32) -> ProjectedPoint {
+        let (u, v, range_m, visible) = self.project_xyz(point_in_lidar.x, point_in_lidar.y, point_in_lidar.z);
+        ProjectedPoint {
+            u,
+            v,
+            range_m,
+            intensity: if intensity.is_finite() { intensity } else { 0.0 },
+            visible,
+        }
+    }
+
+    /// The branch-free kernel: (u, v, range_m, visible) of one LiDAR-frame point, NaN-free.
+    #[inline(always)]
+    fn project_xyz(&self, x: f32, y: f32, z: f32) -> (f32, f32, f32, bool) {
         let w = self.equirect.width as f32;
         let h = self.equirect.height as f32;
-        let p = self.rotation * point_in_lidar + self.translation;
-        let horizontal2 = p.x * p.x + p.y * p.y;
-        let range2 = horizontal2 + p.z * p.z;
-        let range_m = range2.sqrt();
+        let m = &self.rotation;
+        let t = self.translation;
+        let px = m.x_axis.x * x + m.y_axis.x * y + m.z_axis.x * z + t.x;
+        let py = m.x_axis.y * x + m.y_axis.y * y + m.z_axis.y * z + t.y;
+        let pz = m.x_axis.z * x + m.y_axis.z * y + m.z_axis.z * z + t.z;
+        let horizontal2 = px * px + py * py;
+        let range_m = (horizontal2 + pz * pz).sqrt();
         let horizontal = horizontal2.sqrt();
-        let phi = atan2_f32(p.y, p.x);
-        let lat = atan2_f32(p.z, horizontal);
+        let phi = atan2_f32(py, px);
+        let lat = atan2_f32(pz, horizontal);
         let u_raw = w * (0.5 - phi * (1.0 / TAU));
         // phi = -pi gives u = W exactly: fold it onto the seam column 0.
         let u = if u_raw >= w { u_raw - w } else { u_raw };
         let v = h * (0.5 - lat * (1.0 / PI));
         let o = &self.options;
-        let visible = range_m >= o.min_range_m
-            && range_m <= o.max_range_m
-            && lat >= o.min_latitude_rad
-            && lat <= o.max_latitude_rad
-            && phi.abs() <= o.max_abs_azimuth_rad
-            && u >= 0.0
-            && u < w
-            && v >= 0.0
-            && v <= h;
-        // NaN input fails every comparison above; scrub it so that callers never see a NaN.
-        let finite = range_m.is_finite() && u.is_finite() && v.is_finite();
-        ProjectedPoint {
-            u: if finite { u } else { 0.0 },
-            v: if finite { v } else { 0.0 },
-            range_m: if finite { range_m } else { 0.0 },
-            intensity: if intensity.is_finite() { intensity } else { 0.0 },
+        // Non-short-circuit `&` keeps the kernel branch-free (and vectorisable); NaN fails every comparison.
+        let visible = (range_m >= o.min_range_m)
+            & (range_m <= o.max_range_m)
+            & (lat >= o.min_latitude_rad)
+            & (lat <= o.max_latitude_rad)
+            & (phi.abs() <= o.max_abs_azimuth_rad)
+            & (u >= 0.0)
+            & (u < w)
+            & (v >= 0.0)
+            & (v <= h);
+        let finite = (range_m <= f32::MAX) & (u.abs() <= f32::MAX) & (v.abs() <= f32::MAX);
+        (
+            if finite { u } else { 0.0 },
+            if finite { v } else { 0.0 },
+            if finite { range_m } else { 0.0 },
             visible,
-        }
+        )
     }
 
     /// Projects `points` into `out` (cleared first, allocation reused), one entry per input point.
     pub fn project_into(&self, points: &[LidarPoint], out: &mut Vec<ProjectedPoint>) {
         out.clear();
         out.reserve(points.len());
-        out.extend(points.iter().map(|p| self.project_point(p.position, p.intensity)));
+        // Gather into structure-of-arrays chunks so that the kernel runs over SIMD lanes.
+        const CHUNK: usize = 16;
+        let mut chunks = points.chunks_exact(CHUNK);
+        for chunk in &mut chunks {
+            let mut xs = [0.0f32; CHUNK];
+            let mut ys = [0.0f32; CHUNK];
+            let mut zs = [0.0f32; CHUNK];
+            for (k, p) in chunk.iter().enumerate() {
+                xs[k] = p.position.x;
+                ys[k] = p.position.y;
+                zs[k] = p.position.z;
+            }
+            let mut us = [0.0f32; CHUNK];
+            let mut vs = [0.0f32; CHUNK];
+            let mut rs = [0.0f32; CHUNK];
+            let mut vis = [false; CHUNK];
+            for k in 0..CHUNK {
+                (us[k], vs[k], rs[k], vis[k]) = self.project_xyz(xs[k], ys[k], zs[k]);
+            }
+            for (k, p) in chunk.iter().enumerate() {
+                let intensity = if p.intensity.is_finite() { p.intensity } else { 0.0 };
+                out.push(ProjectedPoint { u: us[k], v: vs[k], range_m: rs[k], intensity, visible: vis[k] });
+            }
+        }
+        out.extend(chunks.remainder().iter().map(|p| self.project_point(p.position, p.intensity)));
     }
 
     /// Projects bare positions into `out` (cleared first); intensity is 0.
