@@ -1,6 +1,7 @@
 //! The HumanoidPano perception system (panoramic camera + LiDAR -> BEV semantic map).
 //! Owns geometry, the BEV grid, metrics and augmentation; must not know about UI or file formats.
 
+pub mod bev;
 pub mod classes;
 pub mod equirect;
 pub mod error;
@@ -8,6 +9,7 @@ pub mod fastmath;
 pub mod geometry;
 pub mod image;
 pub mod lidar;
+pub mod model;
 pub mod projection;
 
 pub use equirect::{Equirect, SphericalCoords};
