@@ -14,6 +14,8 @@ pub enum Error {
     ClassOutOfRange { class: u8, num_classes: usize },
     #[error("parameter {name} = {value} is invalid: {reason}")]
     InvalidParameter { name: &'static str, value: f64, reason: &'static str },
+    #[error("model {what}: {message}")]
+    Model { what: &'static str, message: String },
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

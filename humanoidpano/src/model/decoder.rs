@@ -1,0 +1,75 @@
+//! The BEV decoder of 360BEV (`Decoder`: `layer.{0,1,3,4,6,7}`, `obj_layer.{0,1,3}`): BEV features to
+//! L x R x C logits. Convolutions and batch norms only; no attention, no loss.
+
+use candle_core::{Module as _, ModuleT as _, Tensor};
+use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DecoderConfig {
+    /// Widths of the three `layer` convolutions (360BEV: 128, 64, 48) and of `obj_layer.0` (the last one).
+    pub channels: [usize; 3],
+    /// Kernel of the first convolution (360BEV: 7).
+    pub first_kernel: usize,
+}
+
+impl Default for DecoderConfig {
+    fn default() -> Self {
+        Self { channels: [128, 64, 48], first_kernel: 7 }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct ConvBn {
+    conv: Conv2d,
+    bn: BatchNorm,
+}
+
+impl ConvBn {
+    fn new(cin: usize, cout: usize, k: usize, conv_vb: VarBuilder, bn_vb: VarBuilder) -> candle_core::Result<Self> {
+        let cfg = Conv2dConfig { padding: k / 2, ..Default::default() };
+        Ok(Self {
+            conv: candle_nn::conv2d_no_bias(cin, cout, k, cfg, conv_vb)?,
+            bn: candle_nn::batch_norm(cout, 1e-5, bn_vb)?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        self.bn.forward_t(&self.conv.forward(x)?, train)?.relu()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Decoder {
+    layer: [ConvBn; 3],
+    obj_hidden: ConvBn,
+    obj_out: Conv2d,
+}
+
+impl Decoder {
+    pub fn new(cfg: &DecoderConfig, embed: usize, n_classes: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        let [c0, c1, c2] = cfg.channels;
+        let l = vb.pp("layer");
+        let o = vb.pp("obj_layer");
+        let k = cfg.first_kernel.max(1) | 1;
+        let layer = [
+            ConvBn::new(embed, c0, k, l.pp("0"), l.pp("1"))?,
+            ConvBn::new(c0, c1, 3, l.pp("3"), l.pp("4"))?,
+            ConvBn::new(c1, c2, 3, l.pp("6"), l.pp("7"))?,
+        ];
+        let obj_hidden = ConvBn::new(c2, c2, 3, o.pp("0"), o.pp("1"))?;
+        let obj_out = candle_nn::conv2d(c2, n_classes, 1, Default::default(), o.pp("3"))?;
+        Ok(Self { layer, obj_hidden, obj_out })
+    }
+
+    /// `[B, E, R, C] -> [B, L, R, C]`.
+    pub fn forward(&self, memory: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        let mut x = memory.clone();
+        for l in &self.layer {
+            x = l.forward(&x, train)?;
+        }
+        let x = self.obj_hidden.forward(&x, train)?;
+        self.obj_out.forward(&x)
+    }
+}

@@ -1,0 +1,323 @@
+//! Turns a frame's data (panorama, depth, points, BEV labels) into the model's tensors: the normalised image
+//! (+ D), the masked BEV queries with P and S (Eq. 2), and resampled targets. No network, no file formats.
+
+use candle_core::{Device, Tensor};
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+use crate::bev::{BevGrid, BevHeights};
+use crate::equirect::SphericalCoords;
+use crate::error::{Error, Result};
+use crate::geometry::Isometry3;
+use crate::image::{DepthImage, RgbImage};
+
+use super::view_transform::QuerySet;
+
+/// The model's BEV grid (`conventions.md`: square cells centred on the `bev` origin, row 0 forward).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GridSpec {
+    pub rows: usize,
+    pub cols: usize,
+    pub resolution_m: f32,
+    /// Points more than this above the camera are dropped before taking heights (360BEV: 0.8 m).
+    pub z_clip_m: f32,
+}
+
+impl GridSpec {
+    pub fn cell_count(&self) -> usize {
+        self.rows * self.cols
+    }
+
+    /// The shared [`BevGrid`] of these dimensions (errors on an empty or oversized grid).
+    pub fn bev_grid(&self) -> Result<BevGrid> {
+        let rows = u32::try_from(self.rows).unwrap_or(u32::MAX);
+        let cols = u32::try_from(self.cols).unwrap_or(u32::MAX);
+        BevGrid::new(rows, cols, self.resolution_m)
+    }
+
+    fn grid_unchecked(&self) -> BevGrid {
+        BevGrid { rows: self.rows as u32, cols: self.cols as u32, resolution_m: self.resolution_m }
+    }
+
+    /// Centre (x, y) in `bev` of cell (row, col).
+    pub fn cell_centre(&self, row: usize, col: usize) -> (f32, f32) {
+        let c = self.grid_unchecked().cell_centre(row as u32, col as u32);
+        (c.x, c.y)
+    }
+
+    /// The cell containing (x, y) in `bev`, if inside the grid.
+    pub fn cell_of(&self, x: f32, y: f32) -> Option<(usize, usize)> {
+        self.grid_unchecked().cell_at(x, y).map(|(r, c)| (r as usize, c as usize))
+    }
+
+    /// Heights and observed mask of `points_in_bev` (`bev` module rasterisation with this grid's z clip).
+    pub fn heights(&self, points_in_bev: &[Vec3]) -> Result<BevHeights> {
+        BevHeights::rasterise(self.bev_grid()?, points_in_bev, self.z_clip_m)
+    }
+}
+
+/// The observed BEV queries of one frame: cells, P (Eq. 2 input) and S = (phi, theta) of P in `pano`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BevQueries {
+    pub grid: GridSpec,
+    /// Flat indices `row * cols + col` of the observed cells, ascending.
+    pub cells: Vec<u32>,
+    /// P per observed cell, in `bev`, metres.
+    pub points_bev_m: Vec<[f32; 3]>,
+    /// S per observed cell: (phi, theta) radians of `pano_from_bev * P`.
+    pub spherical: Vec<[f32; 2]>,
+}
+
+impl BevQueries {
+    /// From rasterised heights (P = cell centre at the cell's height). `pano_from_bev` is identity when no
+    /// gravity is known.
+    pub fn from_heights(grid: GridSpec, heights: &BevHeights, pano_from_bev: &Isometry3) -> Result<Self> {
+        if heights.grid.rows as usize != grid.rows || heights.grid.cols as usize != grid.cols {
+            return Err(Error::ShapeMismatch {
+                what: "bev heights",
+                a_width: heights.grid.cols as usize,
+                a_height: heights.grid.rows as usize,
+                b_width: grid.cols,
+                b_height: grid.rows,
+            });
+        }
+        let mut out = Self { grid, cells: Vec::new(), points_bev_m: Vec::new(), spherical: Vec::new() };
+        for p in heights.reference_points() {
+            let point = p.point_in_bev;
+            let p_pano = pano_from_bev.transform_point(point.as_dvec3());
+            // A point at the camera centre has no direction: leave it unobserved.
+            let Some(s) = SphericalCoords::from_point(p_pano) else { continue };
+            out.cells.push(p.row * grid.cols as u32 + p.col);
+            out.points_bev_m.push(point.to_array());
+            out.spherical.push([s.phi as f32, s.theta as f32]);
+        }
+        Ok(out)
+    }
+
+    /// From points already in `bev` (LiDAR or the depth image's pseudo point cloud).
+    pub fn from_points(grid: GridSpec, points_in_bev: &[Vec3], pano_from_bev: &Isometry3) -> Result<Self> {
+        Self::from_heights(grid, &grid.heights(points_in_bev)?, pano_from_bev)
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Observed mask over the grid, 1 per observed cell.
+    pub fn mask(&self) -> Vec<u8> {
+        let mut m = vec![0u8; self.grid.cell_count()];
+        for &c in &self.cells {
+            m[c as usize] = 1;
+        }
+        m
+    }
+
+    /// Keeps only cells where `keep(cell)` holds (e.g. cells the ground truth also observed).
+    pub fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
+        let mut k = 0;
+        for i in 0..self.cells.len() {
+            if keep(self.cells[i] as usize) {
+                self.cells[k] = self.cells[i];
+                self.points_bev_m[k] = self.points_bev_m[i];
+                self.spherical[k] = self.spherical[i];
+                k += 1;
+            }
+        }
+        self.cells.truncate(k);
+        self.points_bev_m.truncate(k);
+        self.spherical.truncate(k);
+    }
+
+    pub fn to_query_set(&self, device: &Device) -> candle_core::Result<QuerySet> {
+        let n = self.cells.len();
+        let cells = Tensor::from_slice(&self.cells, n, device)?;
+        let flat: Vec<f32> = self.spherical.iter().flatten().copied().collect();
+        let spherical = Tensor::from_vec(flat, (n, 2), device)?;
+        Ok(QuerySet { cells, spherical })
+    }
+}
+
+/// ImageNet statistics, as SegFormer's pretrained weights expect.
+pub const IMAGE_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGE_STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// D is fed as range / this many metres.
+pub const DEPTH_SCALE_M: f32 = 10.0;
+
+/// Area-averaged resize of interleaved `channels`-channel f32 data (every source pixel contributes to the
+/// target pixels its footprint overlaps, weighted by overlap).
+pub fn resize_area(src: &[f32], sw: usize, sh: usize, channels: usize, tw: usize, th: usize) -> Result<Vec<f32>> {
+    if src.len() != sw * sh * channels {
+        return Err(Error::LengthMismatch { what: "resize source", expected: sw * sh * channels, actual: src.len() });
+    }
+    if sw == 0 || sh == 0 || tw == 0 || th == 0 {
+        return Err(Error::BadSize { what: "resize", width: tw, height: th, max_pixels: crate::error::MAX_PIXELS });
+    }
+    // Separable: columns first, then rows.
+    let spans = |s: usize, t: usize| -> Vec<Vec<(usize, f32)>> {
+        let scale = s as f64 / t as f64;
+        (0..t)
+            .map(|i| {
+                let (a, b) = (i as f64 * scale, (i + 1) as f64 * scale);
+                let mut taps = Vec::new();
+                let mut k = a.floor() as usize;
+                while (k as f64) < b && k < s {
+                    let w = (b.min(k as f64 + 1.0) - a.max(k as f64)).max(0.0);
+                    if w > 0.0 {
+                        taps.push((k, (w / (b - a)) as f32));
+                    }
+                    k += 1;
+                }
+                taps
+            })
+            .collect()
+    };
+    let cols = spans(sw, tw);
+    let rows = spans(sh, th);
+    let mut tmp = vec![0f32; sh * tw * channels];
+    for y in 0..sh {
+        for (x, taps) in cols.iter().enumerate() {
+            for &(k, w) in taps {
+                for c in 0..channels {
+                    tmp[(y * tw + x) * channels + c] += w * src[(y * sw + k) * channels + c];
+                }
+            }
+        }
+    }
+    let mut out = vec![0f32; th * tw * channels];
+    for (y, taps) in rows.iter().enumerate() {
+        for &(k, w) in taps {
+            for x in 0..tw * channels {
+                out[y * tw * channels + x] += w * tmp[k * tw * channels + x];
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The network input `[C_in, H, W]`: normalised RGB resampled to `width x height`, plus D / 10 m (0 where
+/// empty) when `depth` is given. The depth image must already be `width x height`.
+pub fn image_tensor(
+    rgb: &RgbImage,
+    depth: Option<&DepthImage>,
+    width: usize,
+    height: usize,
+    device: &Device,
+) -> Result<Tensor> {
+    let src: Vec<f32> = rgb.data.iter().map(|&b| b as f32 / 255.0).collect();
+    let resized = resize_area(&src, rgb.width as usize, rgb.height as usize, 3, width, height)?;
+    let n = width * height;
+    let channels = 3 + usize::from(depth.is_some());
+    let mut planar = vec![0f32; channels * n];
+    for i in 0..n {
+        for c in 0..3 {
+            planar[c * n + i] = (resized[i * 3 + c] - IMAGE_MEAN[c]) / IMAGE_STD[c];
+        }
+    }
+    if let Some(d) = depth {
+        if d.width as usize != width || d.height as usize != height {
+            return Err(Error::ShapeMismatch {
+                what: "depth input",
+                a_width: d.width as usize,
+                a_height: d.height as usize,
+                b_width: width,
+                b_height: height,
+            });
+        }
+        for (dst, &r) in planar[3 * n..].iter_mut().zip(&d.depth_m) {
+            *dst = if r > 0.0 && r.is_finite() { r / DEPTH_SCALE_M } else { 0.0 };
+        }
+    }
+    Tensor::from_vec(planar, (channels, height, width), device)
+        .map_err(|e| Error::Model { what: "image tensor", message: e.to_string() })
+}
+
+/// Resamples a label map of another grid onto `grid` by cell centres (nearest). Cells whose centre falls
+/// outside the source grid, or into an unobserved source cell, get `None`.
+pub fn resample_labels(
+    grid: &GridSpec,
+    source: &GridSpec,
+    labels: &[u8],
+    observed: Option<&[u8]>,
+) -> Result<Vec<Option<u8>>> {
+    if labels.len() != source.cell_count() {
+        return Err(Error::LengthMismatch { what: "bev labels", expected: source.cell_count(), actual: labels.len() });
+    }
+    if let Some(m) = observed
+        && m.len() != source.cell_count()
+    {
+        return Err(Error::LengthMismatch { what: "bev observed", expected: source.cell_count(), actual: m.len() });
+    }
+    let mut out = vec![None; grid.cell_count()];
+    for r in 0..grid.rows {
+        for c in 0..grid.cols {
+            let (x, y) = grid.cell_centre(r, c);
+            if let Some((sr, sc)) = source.cell_of(x, y) {
+                let k = sr * source.cols + sc;
+                if observed.is_none_or(|m| m[k] != 0) {
+                    out[r * grid.cols + c] = Some(labels[k]);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid() -> GridSpec {
+        GridSpec { rows: 4, cols: 6, resolution_m: 0.5, z_clip_m: 0.8 }
+    }
+
+    #[test]
+    fn cell_centres_follow_the_conventions_and_invert() {
+        let g = grid();
+        assert_eq!(g.cell_centre(0, 0), (0.75, 1.25));
+        assert_eq!(g.cell_centre(3, 5), (-0.75, -1.25));
+        for r in 0..g.rows {
+            for c in 0..g.cols {
+                let (x, y) = g.cell_centre(r, c);
+                assert_eq!(g.cell_of(x, y), Some((r, c)));
+            }
+        }
+        assert_eq!(g.cell_of(1.01, 0.0), None);
+        assert_eq!(g.cell_of(f32::NAN, 0.0), None);
+    }
+
+    #[test]
+    fn heights_take_the_max_below_the_clip() {
+        let g = grid();
+        let pts = [Vec3::new(0.7, 1.2, -1.0), Vec3::new(0.6, 1.1, 0.3), Vec3::new(0.6, 1.1, 2.0)];
+        let q = BevQueries::from_points(g, &pts, &Isometry3::IDENTITY).unwrap();
+        assert_eq!(q.cells, vec![0]);
+        assert_eq!(q.points_bev_m[0], [0.75, 1.25, 0.3]);
+        let s = SphericalCoords::from_point(glam::DVec3::new(0.75, 1.25, 0.3)).unwrap();
+        assert!((q.spherical[0][0] - s.phi as f32).abs() < 1e-6);
+        assert!((q.spherical[0][1] - s.theta as f32).abs() < 1e-6);
+    }
+
+    #[test]
+    fn area_resize_averages_blocks() {
+        let src: Vec<f32> = (0..16).map(|v| v as f32).collect();
+        let out = resize_area(&src, 4, 4, 1, 2, 2).unwrap();
+        assert_eq!(out, vec![2.5, 4.5, 10.5, 12.5]);
+        assert!(resize_area(&src, 4, 3, 1, 2, 2).is_err());
+    }
+
+    #[test]
+    fn labels_resample_by_centre() {
+        let fine = GridSpec { rows: 4, cols: 4, resolution_m: 0.5, z_clip_m: 0.8 };
+        let coarse = GridSpec { rows: 2, cols: 2, resolution_m: 1.0, z_clip_m: 0.8 };
+        let labels: Vec<u8> = (0..16).collect();
+        let out = resample_labels(&coarse, &fine, &labels, None).unwrap();
+        // Coarse centre (0.5, 0.5) lies on the corner of fine cells; floor picks row 1, col 1.
+        assert_eq!(out, vec![Some(5), Some(7), Some(13), Some(15)]);
+        let mask = vec![0u8; 16];
+        assert!(resample_labels(&coarse, &fine, &labels, Some(&mask)).unwrap().iter().all(Option::is_none));
+    }
+}

@@ -1,0 +1,137 @@
+//! Training math: the masked (soft-target) cross-entropy over observed cells and an AdamW trainer over the
+//! model's parameters (batch-norm statistics excluded). No data loading, no augmentation, no files.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer as _, ParamsAdamW, VarBuilder, VarMap};
+
+use super::view_transform::QuerySet;
+use super::{HumanoidPano, ModelConfig};
+
+/// One training example on the model grid.
+#[derive(Clone, Debug)]
+pub struct Example {
+    /// `[C_in, H, W]`.
+    pub image: Tensor,
+    pub queries: QuerySet,
+    /// `[L, R, C]` target distribution per cell (one-hot, or mixed under AUG).
+    pub target: Tensor,
+    /// `[R, C]`, 1 where the loss counts (observed and labelled).
+    pub mask: Tensor,
+}
+
+/// Soft targets `[L, R*C]` (as `[L, R, C]`) and mask from per-cell labels (None = not counted).
+pub fn one_hot_targets(
+    labels: &[Option<u8>],
+    n_classes: usize,
+    rows: usize,
+    cols: usize,
+    device: &Device,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    if labels.len() != rows * cols {
+        candle_core::bail!("targets: {} labels for a {rows}x{cols} grid", labels.len());
+    }
+    let n = rows * cols;
+    let mut probs = vec![0f32; n_classes * n];
+    let mut mask = vec![0f32; n];
+    for (i, l) in labels.iter().enumerate() {
+        if let Some(l) = *l
+            && (l as usize) < n_classes
+        {
+            probs[l as usize * n + i] = 1.0;
+            mask[i] = 1.0;
+        }
+    }
+    Ok((Tensor::from_vec(probs, (n_classes, rows, cols), device)?, Tensor::from_vec(mask, (rows, cols), device)?))
+}
+
+/// Mean over masked cells of `-sum_L target * log_softmax(logits)`.
+/// `logits, target [B, L, R, C]`, `mask [B, R, C]`; 0 when nothing is masked in.
+pub fn masked_cross_entropy(logits: &Tensor, target: &Tensor, mask: &Tensor) -> candle_core::Result<Tensor> {
+    let logp = candle_nn::ops::log_softmax(logits, 1)?;
+    let per_cell = (target * logp)?.sum(1)?.neg()?; // [B, R, C]
+    let total = (per_cell * mask)?.sum_all()?;
+    let count = mask.sum_all()?.to_scalar::<f32>()?;
+    total / (count.max(1.0) as f64)
+}
+
+/// Mean loss of `model` on `examples` (train mode affects dropout and batch norm).
+pub fn batch_loss(model: &HumanoidPano, examples: &[Example], train: bool) -> candle_core::Result<Tensor> {
+    let images = Tensor::stack(&examples.iter().map(|e| e.image.clone()).collect::<Vec<_>>(), 0)?;
+    let queries: Vec<QuerySet> = examples.iter().map(|e| e.queries.clone()).collect();
+    let out = model.forward(&images, &queries, train)?;
+    let target = Tensor::stack(&examples.iter().map(|e| e.target.clone()).collect::<Vec<_>>(), 0)?;
+    let mask = Tensor::stack(&examples.iter().map(|e| e.mask.clone()).collect::<Vec<_>>(), 0)?;
+    masked_cross_entropy(&out.logits, &target, &mask)
+}
+
+/// AdamW hyper-parameters (360BEV: lr 6e-5, weight decay 0.01, eps 1e-8; the tiny model uses a larger lr).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainerParams {
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub eps: f64,
+}
+
+impl Default for TrainerParams {
+    fn default() -> Self {
+        Self { lr: 2e-3, weight_decay: 0.01, eps: 1e-8 }
+    }
+}
+
+/// A model built on a fresh [`VarMap`] with its optimizer.
+pub struct Trainer {
+    pub varmap: VarMap,
+    pub model: HumanoidPano,
+    optimizer: AdamW,
+    pub step: u64,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer").field("model", &self.model.config().name).field("step", &self.step).finish()
+    }
+}
+
+impl Trainer {
+    pub fn new(cfg: &ModelConfig, params: TrainerParams, seed: u64) -> candle_core::Result<Self> {
+        let device = Device::Cpu;
+        device.set_seed(seed)?;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let model = HumanoidPano::new(cfg, vb)?;
+        let optimizer = AdamW::new(
+            trainable_vars(&varmap),
+            ParamsAdamW { lr: params.lr, weight_decay: params.weight_decay, eps: params.eps, ..Default::default() },
+        )?;
+        Ok(Self { varmap, model, optimizer, step: 0 })
+    }
+
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.optimizer.set_learning_rate(lr);
+    }
+
+    /// One AdamW step on `examples`; returns the loss before the step.
+    pub fn train_step(&mut self, examples: &[Example]) -> candle_core::Result<f32> {
+        let loss = batch_loss(&self.model, examples, true)?;
+        self.optimizer.backward_step(&loss)?;
+        self.step += 1;
+        loss.to_scalar::<f32>()
+    }
+}
+
+/// Every variable except batch-norm running statistics (they are updated by the forward pass, not by AdamW).
+pub fn trainable_vars(varmap: &VarMap) -> Vec<candle_core::Var> {
+    let data = varmap.data().lock().expect("varmap lock");
+    let mut named: Vec<_> =
+        data.iter().filter(|(k, _)| !(k.ends_with("running_mean") || k.ends_with("running_var"))).collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    named.into_iter().map(|(_, v)| v.clone()).collect()
+}
+
+/// Per-cell argmax `[B, R, C]` (u8 class ids) and max softmax probability of logits `[B, L, R, C]`.
+pub fn predict(logits: &Tensor) -> candle_core::Result<(Vec<Vec<u8>>, Vec<Vec<f32>>)> {
+    let probs = candle_nn::ops::softmax(logits, 1)?;
+    let ids = probs.argmax(1)?.to_dtype(DType::U32)?.flatten_from(1)?.to_vec2::<u32>()?;
+    let conf = probs.max(1)?.flatten_from(1)?.to_vec2::<f32>()?;
+    Ok((ids.into_iter().map(|r| r.into_iter().map(|c| c.min(255) as u8).collect()).collect(), conf))
+}
