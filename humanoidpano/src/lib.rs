@@ -12,6 +12,7 @@ pub mod lidar;
 pub mod model;
 pub mod synth;
 pub mod projection;
+pub mod rotate;
 
 pub use equirect::{Equirect, SphericalCoords};
 pub use error::{Error, Result};
