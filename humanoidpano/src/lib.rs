@@ -9,6 +9,7 @@ pub mod fastmath;
 pub mod geometry;
 pub mod image;
 pub mod lidar;
+pub mod metrics;
 pub mod model;
 pub mod synth;
 pub mod projection;
