@@ -54,7 +54,9 @@ impl AttentionConfig {
     pub fn validate(&self) -> candle_core::Result<()> {
         let Self { embed_dims, num_heads, num_points, num_levels, .. } = *self;
         if embed_dims == 0 || num_heads == 0 || num_points == 0 || embed_dims % num_heads != 0 {
-            candle_core::bail!("attention: embed_dims {embed_dims} must be a positive multiple of num_heads {num_heads}, num_points {num_points} > 0");
+            candle_core::bail!(
+                "attention: embed_dims {embed_dims} must be a positive multiple of num_heads {num_heads}, num_points {num_points} > 0"
+            );
         }
         if num_levels != 1 {
             candle_core::bail!("attention: only num_levels = 1 is supported, got {num_levels}");
@@ -123,7 +125,8 @@ impl MsDeformableAttention3d {
         let e = cfg.embed_dims;
         let (h, l, p) = (cfg.num_heads, cfg.num_levels, cfg.num_points);
         let (sampling_offsets, attention_weights) = if cfg.sda {
-            let so = linear_init(e, h * l * p * 2, vb.pp("sampling_offsets"), Init::Const(0.0), Init::Const(0.0))?;
+            let so =
+                linear_init(e, h * l * p * 2, vb.pp("sampling_offsets"), Init::Const(0.0), Init::Const(0.0))?;
             // 360BEV's grid_init: head k looks along angle 2 pi k / heads, point i at distance i + 1 (max-norm).
             let mut bias = Vec::with_capacity(h * l * p * 2);
             for head in 0..h {
@@ -140,7 +143,8 @@ impl MsDeformableAttention3d {
             if let Some(b) = so.bias() {
                 init_fresh_var(b, Tensor::new(bias, b.device())?)?;
             }
-            let aw = linear_init(e, h * l * p, vb.pp("attention_weights"), Init::Const(0.0), Init::Const(0.0))?;
+            let aw =
+                linear_init(e, h * l * p, vb.pp("attention_weights"), Init::Const(0.0), Init::Const(0.0))?;
             (Some(so), Some(aw))
         } else {
             (None, None)
@@ -191,15 +195,9 @@ impl MsDeformableAttention3d {
             }
         };
         let (fh, fw) = feature_hw;
-        let sampled = sda_sample(
-            value,
-            &locations.unsqueeze(0)?,
-            &weights.unsqueeze(0)?,
-            fh,
-            fw,
-            self.cfg.padding,
-        )?
-        .squeeze(0)?;
+        let sampled =
+            sda_sample(value, &locations.unsqueeze(0)?, &weights.unsqueeze(0)?, fh, fw, self.cfg.padding)?
+                .squeeze(0)?;
         Ok(SdaOutput { sampled, locations, weights })
     }
 }
@@ -215,7 +213,8 @@ pub struct Sgc {
 
 impl Sgc {
     pub fn new(embed_dims: usize, vb: VarBuilder) -> candle_core::Result<Self> {
-        let f_pos = linear_init(2, embed_dims, vb.pp("f_pos"), xavier_uniform(2, embed_dims), Init::Const(0.0))?;
+        let f_pos =
+            linear_init(2, embed_dims, vb.pp("f_pos"), xavier_uniform(2, embed_dims), Init::Const(0.0))?;
         let f_ds = linear_init(embed_dims, 2, vb.pp("f_ds"), Init::Const(0.0), Init::Const(0.0))?;
         Ok(Self { f_pos, f_ds })
     }
@@ -229,7 +228,11 @@ impl Sgc {
 
 /// Eq. 5 in our labelling: continuous feature pixels `u = W (0.5 - phi / 2 pi)` (wrapped into [0, W)),
 /// `v = H theta / pi`. `spherical [Nq, 2]` -> `[Nq, 2]` (u, v).
-pub fn spherical_to_feature_pixels(spherical: &Tensor, height: usize, width: usize) -> candle_core::Result<Tensor> {
+pub fn spherical_to_feature_pixels(
+    spherical: &Tensor,
+    height: usize,
+    width: usize,
+) -> candle_core::Result<Tensor> {
     let phi = spherical.narrow(1, 0, 1)?;
     let theta = spherical.narrow(1, 1, 1)?;
     let w = width as f64;
@@ -244,7 +247,11 @@ pub fn spherical_to_feature_pixels(spherical: &Tensor, height: usize, width: usi
 /// The paper's exact Eq. 5 index mapped into our labelling, as 360BEV feeds it (the ceil value used as a
 /// continuous coordinate): `v = ceil(H Theta / pi)`, `u = W / 2 - ceil((Phi / pi - 1 / W) W / 2)` mod W with
 /// Phi in [0, 2 pi) counter-clockwise from +x. Detached: the ceil has no gradient.
-pub fn spherical_to_paper_index(spherical: &Tensor, height: usize, width: usize) -> candle_core::Result<Tensor> {
+pub fn spherical_to_paper_index(
+    spherical: &Tensor,
+    height: usize,
+    width: usize,
+) -> candle_core::Result<Tensor> {
     let s = spherical.detach();
     let phi = s.narrow(1, 0, 1)?;
     let theta = s.narrow(1, 1, 1)?;
@@ -318,7 +325,8 @@ impl SpatialCrossAttention {
         };
         let sda = self.deformable_attention.forward(&q, value, &reference, feature_hw)?;
         // Scatter the observed queries back; unobserved cells keep zero slots as in 360BEV.
-        let slots = Tensor::zeros((n_cells, e), DType::F32, query.device())?.index_add(cells, &sda.sampled, 0)?;
+        let slots =
+            Tensor::zeros((n_cells, e), DType::F32, query.device())?.index_add(cells, &sda.sampled, 0)?;
         let mut out = self.output_proj.forward(&slots)?;
         if train && self.cfg.dropout > 0.0 {
             out = candle_nn::ops::dropout(&out, self.cfg.dropout as f32)?;

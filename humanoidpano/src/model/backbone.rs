@@ -294,7 +294,13 @@ impl MixVisionTransformer {
         for s in 0..4 {
             let dim = cfg.embed_dims[s];
             let (patch, stride) = if s == 0 { (7, 4) } else { (3, 2) };
-            patch_embeds.push(OverlapPatchEmbed::new(patch, stride, cin, dim, vb.pp(format!("patch_embed{}", s + 1)))?);
+            patch_embeds.push(OverlapPatchEmbed::new(
+                patch,
+                stride,
+                cin,
+                dim,
+                vb.pp(format!("patch_embed{}", s + 1)),
+            )?);
             let mut stage = Vec::new();
             for i in 0..cfg.depths[s] {
                 let vb = vb.pp(format!("block{}", s + 1)).pp(i);
@@ -307,11 +313,20 @@ impl MixVisionTransformer {
             }
             blocks.push(stage);
             norms.push(candle_nn::layer_norm(dim, 1e-6, vb.pp(format!("norm{}", s + 1)))?);
-            linear_c.push(candle_nn::linear(dim, cfg.decoder_dim, vb.pp(format!("linear_c{}", s + 1)).pp("proj"))?);
+            linear_c.push(candle_nn::linear(
+                dim,
+                cfg.decoder_dim,
+                vb.pp(format!("linear_c{}", s + 1)).pp("proj"),
+            )?);
             cin = dim;
         }
-        let linear_fuse =
-            candle_nn::conv2d(4 * cfg.decoder_dim, cfg.out_channels, 1, Default::default(), vb.pp("linear_fuse"))?;
+        let linear_fuse = candle_nn::conv2d(
+            4 * cfg.decoder_dim,
+            cfg.out_channels,
+            1,
+            Default::default(),
+            vb.pp("linear_fuse"),
+        )?;
         Ok(Self { patch_embeds, blocks, norms, linear_c, linear_fuse, cfg: cfg.clone() })
     }
 

@@ -27,7 +27,13 @@ struct ConvBn {
 }
 
 impl ConvBn {
-    fn new(cin: usize, cout: usize, k: usize, conv_vb: VarBuilder, bn_vb: VarBuilder) -> candle_core::Result<Self> {
+    fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        conv_vb: VarBuilder,
+        bn_vb: VarBuilder,
+    ) -> candle_core::Result<Self> {
         let cfg = Conv2dConfig { padding: k / 2, ..Default::default() };
         Ok(Self {
             conv: candle_nn::conv2d_no_bias(cin, cout, k, cfg, conv_vb)?,
@@ -48,7 +54,12 @@ pub struct Decoder {
 }
 
 impl Decoder {
-    pub fn new(cfg: &DecoderConfig, embed: usize, n_classes: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+    pub fn new(
+        cfg: &DecoderConfig,
+        embed: usize,
+        n_classes: usize,
+        vb: VarBuilder,
+    ) -> candle_core::Result<Self> {
         let [c0, c1, c2] = cfg.channels;
         let l = vb.pp("layer");
         let o = vb.pp("obj_layer");

@@ -149,12 +149,28 @@ pub const DEPTH_SCALE_M: f32 = 10.0;
 
 /// Area-averaged resize of interleaved `channels`-channel f32 data (every source pixel contributes to the
 /// target pixels its footprint overlaps, weighted by overlap).
-pub fn resize_area(src: &[f32], sw: usize, sh: usize, channels: usize, tw: usize, th: usize) -> Result<Vec<f32>> {
+pub fn resize_area(
+    src: &[f32],
+    sw: usize,
+    sh: usize,
+    channels: usize,
+    tw: usize,
+    th: usize,
+) -> Result<Vec<f32>> {
     if src.len() != sw * sh * channels {
-        return Err(Error::LengthMismatch { what: "resize source", expected: sw * sh * channels, actual: src.len() });
+        return Err(Error::LengthMismatch {
+            what: "resize source",
+            expected: sw * sh * channels,
+            actual: src.len(),
+        });
     }
     if sw == 0 || sh == 0 || tw == 0 || th == 0 {
-        return Err(Error::BadSize { what: "resize", width: tw, height: th, max_pixels: crate::error::MAX_PIXELS });
+        return Err(Error::BadSize {
+            what: "resize",
+            width: tw,
+            height: th,
+            max_pixels: crate::error::MAX_PIXELS,
+        });
     }
     // Separable: columns first, then rows.
     let spans = |s: usize, t: usize| -> Vec<Vec<(usize, f32)>> {
@@ -244,12 +260,20 @@ pub fn resample_labels(
     observed: Option<&[u8]>,
 ) -> Result<Vec<Option<u8>>> {
     if labels.len() != source.cell_count() {
-        return Err(Error::LengthMismatch { what: "bev labels", expected: source.cell_count(), actual: labels.len() });
+        return Err(Error::LengthMismatch {
+            what: "bev labels",
+            expected: source.cell_count(),
+            actual: labels.len(),
+        });
     }
     if let Some(m) = observed
         && m.len() != source.cell_count()
     {
-        return Err(Error::LengthMismatch { what: "bev observed", expected: source.cell_count(), actual: m.len() });
+        return Err(Error::LengthMismatch {
+            what: "bev observed",
+            expected: source.cell_count(),
+            actual: m.len(),
+        });
     }
     let mut out = vec![None; grid.cell_count()];
     for r in 0..grid.rows {

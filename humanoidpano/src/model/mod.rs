@@ -122,16 +122,35 @@ impl ModelConfig {
             BackboneConfig::Mit(c) => c.in_channels,
         };
         if ch != self.input_channels() {
-            candle_core::bail!("config: backbone takes {ch} channels, depth_input implies {}", self.input_channels());
+            candle_core::bail!(
+                "config: backbone takes {ch} channels, depth_input implies {}",
+                self.input_channels()
+            );
         }
         if self.view_transform.attention.embed_dims != self.embed_dims {
-            candle_core::bail!("config: attention embed {} != embed_dims {}", self.view_transform.attention.embed_dims, self.embed_dims);
+            candle_core::bail!(
+                "config: attention embed {} != embed_dims {}",
+                self.view_transform.attention.embed_dims,
+                self.embed_dims
+            );
         }
-        if self.image_width == 0 || self.image_height == 0 || self.image_width > 8192 || self.image_height > 4096 {
-            candle_core::bail!("config: image size {}x{} outside 1..8192 x 1..4096", self.image_width, self.image_height);
+        if self.image_width == 0
+            || self.image_height == 0
+            || self.image_width > 8192
+            || self.image_height > 4096
+        {
+            candle_core::bail!(
+                "config: image size {}x{} outside 1..8192 x 1..4096",
+                self.image_width,
+                self.image_height
+            );
         }
         if self.grid.rows == 0 || self.grid.cols == 0 || self.grid.rows * self.grid.cols > 1 << 22 {
-            candle_core::bail!("config: BEV grid {}x{} is empty or too large", self.grid.rows, self.grid.cols);
+            candle_core::bail!(
+                "config: BEV grid {}x{} is empty or too large",
+                self.grid.rows,
+                self.grid.cols
+            );
         }
         if !(self.grid.resolution_m > 0.0 && self.grid.resolution_m.is_finite()) {
             candle_core::bail!("config: BEV resolution {} must be positive", self.grid.resolution_m);
@@ -191,7 +210,12 @@ impl HumanoidPano {
     }
 
     /// `images [B, C_in, H, W]` (see [`input::image_tensor`]), one [`QuerySet`] per image.
-    pub fn forward(&self, images: &Tensor, queries: &[QuerySet], train: bool) -> candle_core::Result<ModelOutput> {
+    pub fn forward(
+        &self,
+        images: &Tensor,
+        queries: &[QuerySet],
+        train: bool,
+    ) -> candle_core::Result<ModelOutput> {
         let (b, c, h, w) = images.dims4()?;
         if c != self.cfg.input_channels() || h != self.cfg.image_height || w != self.cfg.image_width {
             candle_core::bail!(

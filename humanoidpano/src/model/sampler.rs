@@ -116,7 +116,11 @@ impl SdaSampler {
     fn dims(&self, value: &Shape, locations: &Shape, weights: &Shape) -> candle_core::Result<Dims> {
         let (batch, cells, heads, head_dim) = value.dims4()?;
         if cells != self.height * self.width {
-            candle_core::bail!("sda sampler: value has {cells} cells, feature map is {}x{}", self.width, self.height);
+            candle_core::bail!(
+                "sda sampler: value has {cells} cells, feature map is {}x{}",
+                self.width,
+                self.height
+            );
         }
         let dims = locations.dims();
         if dims.len() != 5 || dims[0] != batch || dims[2] != heads || dims[4] != 2 {
@@ -202,7 +206,8 @@ impl SdaSampler {
                     let (mut dw, mut du, mut dv) = (0f32, 0f32, 0f32);
                     for_each_tap(u, v, width, height, padding, |tap| {
                         let base = (tap.cell * heads + h) * head_dim;
-                        let dot: f32 = value_b[base..base + head_dim].iter().zip(go).map(|(x, g)| x * g).sum();
+                        let dot: f32 =
+                            value_b[base..base + head_dim].iter().zip(go).map(|(x, g)| x * g).sum();
                         dw += tap.weight * dot;
                         du += tap.dweight_du * dot;
                         dv += tap.dweight_dv * dot;
@@ -334,8 +339,10 @@ mod tests {
 
     #[test]
     fn taps_at_a_pixel_centre_read_that_pixel_only() {
-        let taps: Vec<_> =
-            bilinear_taps(2.5, 1.5, 4, 3, SamplerPadding::Zeros).into_iter().filter(|t| t.weight > 0.0).collect();
+        let taps: Vec<_> = bilinear_taps(2.5, 1.5, 4, 3, SamplerPadding::Zeros)
+            .into_iter()
+            .filter(|t| t.weight > 0.0)
+            .collect();
         assert_eq!(taps.len(), 1);
         assert_eq!(taps[0].cell, 4 + 2);
         assert_eq!(taps[0].weight, 1.0);

@@ -41,7 +41,10 @@ pub fn one_hot_targets(
             mask[i] = 1.0;
         }
     }
-    Ok((Tensor::from_vec(probs, (n_classes, rows, cols), device)?, Tensor::from_vec(mask, (rows, cols), device)?))
+    Ok((
+        Tensor::from_vec(probs, (n_classes, rows, cols), device)?,
+        Tensor::from_vec(mask, (rows, cols), device)?,
+    ))
 }
 
 /// Mean over masked cells of `-sum_L target * log_softmax(logits)`.
@@ -93,15 +96,21 @@ impl std::fmt::Debug for Trainer {
 }
 
 impl Trainer {
-    pub fn new(cfg: &ModelConfig, params: TrainerParams, seed: u64) -> candle_core::Result<Self> {
+    /// A freshly initialised model. candle's CPU generator cannot be seeded, so initial weights differ
+    /// between runs (the data order and augmentation of `hpano train` are seeded).
+    pub fn new(cfg: &ModelConfig, params: TrainerParams) -> candle_core::Result<Self> {
         let device = Device::Cpu;
-        device.set_seed(seed)?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let model = HumanoidPano::new(cfg, vb)?;
         let optimizer = AdamW::new(
             trainable_vars(&varmap),
-            ParamsAdamW { lr: params.lr, weight_decay: params.weight_decay, eps: params.eps, ..Default::default() },
+            ParamsAdamW {
+                lr: params.lr,
+                weight_decay: params.weight_decay,
+                eps: params.eps,
+                ..Default::default()
+            },
         )?;
         Ok(Self { varmap, model, optimizer, step: 0 })
     }

@@ -19,7 +19,12 @@ pub struct ViewTransformConfig {
 
 impl Default for ViewTransformConfig {
     fn default() -> Self {
-        Self { num_layers: 2, feedforward_channels: 128, ffn_dropout: 0.1, attention: AttentionConfig::default() }
+        Self {
+            num_layers: 2,
+            feedforward_channels: 128,
+            ffn_dropout: 0.1,
+            attention: AttentionConfig::default(),
+        }
     }
 }
 
@@ -137,8 +142,9 @@ pub struct BevFormerEncoder {
 
 impl BevFormerEncoder {
     pub fn new(cfg: &ViewTransformConfig, vb: VarBuilder) -> candle_core::Result<Self> {
-        let layers =
-            (0..cfg.num_layers).map(|i| BevFormerLayer::new(cfg, vb.pp("layers").pp(i))).collect::<Result<_, _>>()?;
+        let layers = (0..cfg.num_layers)
+            .map(|i| BevFormerLayer::new(cfg, vb.pp("layers").pp(i)))
+            .collect::<Result<_, _>>()?;
         Ok(Self { layers })
     }
 

@@ -47,7 +47,8 @@ impl Weights {
         let json = metadata.get(CONFIG_KEY).ok_or_else(|| err(format!("no `{CONFIG_KEY}` metadata")))?;
         let config: ModelConfig = serde_json::from_str(json).map_err(|e| err(format!("config: {e}")))?;
         config.validate().map_err(model_err("config"))?;
-        let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(model_err("weights file"))?;
+        let tensors =
+            candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(model_err("weights file"))?;
         Ok(Self { config, tensors, metadata })
     }
 
@@ -74,7 +75,10 @@ pub fn save_tensors<'a>(
     }
     let mut owned: Vec<(String, Tensor)> = Vec::new();
     for (name, t) in tensors {
-        owned.push((name, t.to_dtype(DType::F32).and_then(|t| t.contiguous()).map_err(model_err("saving weights"))?));
+        owned.push((
+            name,
+            t.to_dtype(DType::F32).and_then(|t| t.contiguous()).map_err(model_err("saving weights"))?,
+        ));
     }
     owned.sort_by(|a, b| a.0.cmp(&b.0));
     let tmp = path.with_extension("safetensors.tmp");
@@ -84,9 +88,18 @@ pub fn save_tensors<'a>(
 }
 
 /// Writes every variable of `varmap` (parameters and batch-norm running statistics).
-pub fn save_varmap(path: &Path, config: &ModelConfig, varmap: &VarMap, extra: &[(&str, String)]) -> Result<()> {
-    let data = varmap.data().lock().map_err(|_| Error::Model { what: "saving weights", message: "poisoned".into() })?;
-    let tensors: Vec<(String, Tensor)> = data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+pub fn save_varmap(
+    path: &Path,
+    config: &ModelConfig,
+    varmap: &VarMap,
+    extra: &[(&str, String)],
+) -> Result<()> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| Error::Model { what: "saving weights", message: "poisoned".into() })?;
+    let tensors: Vec<(String, Tensor)> =
+        data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
     drop(data);
     save_tensors(path, config, tensors.iter().map(|(k, t)| (k.clone(), t)), extra)
 }
@@ -94,7 +107,10 @@ pub fn save_varmap(path: &Path, config: &ModelConfig, varmap: &VarMap, extra: &[
 /// Copies the tensors of `weights` into the variables of `varmap` with the same names (resume). Every
 /// variable must be present with the same shape.
 pub fn load_into_varmap(varmap: &VarMap, weights: &Weights) -> Result<()> {
-    let data = varmap.data().lock().map_err(|_| Error::Model { what: "loading weights", message: "poisoned".into() })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| Error::Model { what: "loading weights", message: "poisoned".into() })?;
     for (name, var) in data.iter() {
         let t = weights.tensors.get(name).ok_or_else(|| Error::Model {
             what: "loading weights",
