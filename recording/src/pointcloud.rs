@@ -267,7 +267,7 @@ fn absolute_unit(first_value: f64, stamp_ns: u64) -> AbsoluteUnit {
 /// Absolute ns (as f64) minus the stamp, saturating (`as` casts of f64 saturate and map NaN to 0).
 fn offset_from_absolute_ns(absolute_ns: f64, stamp_ns: u64) -> i64 {
     let absolute = absolute_ns as i128;
-    saturate_i64(absolute - i128::from(stamp_ns))
+    saturate_i64(absolute.saturating_sub(i128::from(stamp_ns)))
 }
 
 fn decode_livox_row(row: &[u8], stamp_ns: u64, points: &mut Vec<LidarPoint>) {
@@ -374,7 +374,7 @@ fn decode_generic_row(layout: &CloudLayout, row: &[u8], stamp_ns: u64, points: &
             Some((slot, TimeKind::OffsetSeconds)) => (read_f64(p, slot, be) * 1e9).round() as i64,
             Some((slot, TimeKind::Absolute)) => match (read_i128(p, slot, be), absolute_unit) {
                 (Some(value), Some(AbsoluteUnit::Seconds)) => {
-                    saturate_i64(value.saturating_mul(1_000_000_000) - i128::from(stamp_ns))
+                    saturate_i64(value.saturating_mul(1_000_000_000).saturating_sub(i128::from(stamp_ns)))
                 }
                 (Some(ns), _) => saturate_i64(ns - i128::from(stamp_ns)),
                 (None, Some(AbsoluteUnit::Seconds)) => {
