@@ -241,3 +241,96 @@ fn random_corruption_never_panics() {
         }
     }
 }
+
+mod livox_insta360_fixture {
+    use glam::DVec3;
+    use hpano_tests::livox_insta360::*;
+    use recording::{
+        file::Recording,
+        frames::{self, FrameIndex, Topics},
+        msgs::decode::Decoded,
+    };
+
+    #[test]
+    fn the_committed_fixture_is_what_its_generator_makes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("livox_insta360.mcap");
+        hpano_tests::write_livox_insta360(&path).unwrap();
+        hpano_tests::check_golden("livox_insta360.mcap", &std::fs::read(&path).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn the_fixture_decodes_exactly() {
+        let recording = Recording::open(hpano_tests::fixture("livox_insta360.mcap")).unwrap();
+        assert!(recording.report().used_summary && recording.report().damage.is_empty());
+        assert_eq!(recording.report().profile, "ros2");
+        let topics: Vec<&str> = recording.channels().iter().map(|c| c.topic.as_str()).collect();
+        assert_eq!(topics, ["/livox/custom", "/livox/lidar", "/pano/image/compressed", "/tf", "/tf_static"]);
+
+        // Point counts and the first point's fields, through both LiDAR message types.
+        for topic in ["/livox/lidar", "/livox/custom"] {
+            let (channel, info) = recording.channel_by_topic(topic).unwrap();
+            assert_eq!(info.message_count, FRAMES, "{topic}");
+            let scan = frames::load_scan(&recording, &recording.messages(channel)[0]).unwrap();
+            assert_eq!(scan.points.len(), POINTS as usize, "{topic}");
+            assert_eq!(scan.stamp_ns, START_NS + LIDAR_DELAY_NS);
+            assert_eq!(scan.frame_id, "livox_frame");
+            // livox_ros_driver2 stores absolute ns as float64, exact only to 256 ns at today's epoch.
+            let expected_offset = |offset_ns: u32| {
+                let stamp = START_NS + LIDAR_DELAY_NS;
+                if topic == "/livox/lidar" {
+                    ((stamp + offset_ns as u64) as f64) as i64 - stamp as i64
+                } else {
+                    offset_ns as i64
+                }
+            };
+            let (x, y, z, reflectivity, _, _, offset_ns) = point(0, 0);
+            let first = scan.points[0];
+            assert_eq!(first.position.to_array(), [x, y, z], "{topic}");
+            assert_eq!(first.intensity, reflectivity as f32, "{topic}");
+            assert_eq!(first.time_offset_ns, expected_offset(offset_ns), "{topic}");
+            let (x, y, z, reflectivity, _, _, offset_ns) = point(0, 1234);
+            let p = scan.points[1234];
+            assert_eq!((p.position.to_array(), p.intensity), ([x, y, z], reflectivity as f32), "{topic}");
+            assert_eq!(p.time_offset_ns, expected_offset(offset_ns), "{topic}");
+            assert!((p.time_offset_ns - offset_ns as i64).abs() <= 256);
+        }
+        let (lidar, _) = recording.channel_by_topic("/livox/lidar").unwrap();
+        let raw = recording.read(&recording.messages(lidar)[0]).unwrap();
+        match frames::decode(&raw).unwrap() {
+            Decoded::PointCloud2(cloud) => {
+                assert_eq!((cloud.width, cloud.height, cloud.point_step), (POINTS, 1, 26));
+                assert_eq!(cloud.fields.len(), 7);
+                assert_eq!(
+                    recording::pointcloud::describe_layout(&cloud),
+                    "x:f32@0 y:f32@4 z:f32@8 intensity:f32@12 tag:u8@16 line:u8@17 timestamp:f64@18 step 26"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+
+        // Image size and frames.
+        let index = FrameIndex::build(&recording, &Topics::default(), 50_000_000).unwrap();
+        assert_eq!(index.len(), FRAMES as usize);
+        assert_eq!(index.entries[1].lidar.unwrap().offset_ns, LIDAR_DELAY_NS as i64);
+        let tf = frames::load_transforms(&recording, &Topics::default()).unwrap();
+        let frame = frames::load_frame(&recording, &index, 2, &tf).unwrap();
+        assert_eq!(frame.pano.size(), (PANO_WIDTH, PANO_HEIGHT));
+        assert_eq!(frame.pano_stamp_ns, START_NS + 2 * PERIOD_NS);
+        assert_eq!(frame.lidar_offset_ns, Some(LIDAR_DELAY_NS as i64));
+        assert!(frame.warnings.is_empty(), "{:?}", frame.warnings);
+        let rgb = frame.pano.to_rgb8().unwrap();
+        assert_eq!(
+            (rgb.width, rgb.height, rgb.data.len()),
+            (PANO_WIDTH, PANO_HEIGHT, (PANO_WIDTH * PANO_HEIGHT * 3) as usize)
+        );
+
+        // Transform values: pano_from_lidar from the two static edges, odom pose interpolated.
+        let pano_from_lidar = frame.pano_from_lidar.unwrap();
+        let expected = DVec3::from_array(LIDAR_XYZ) - DVec3::from_array(PANO_XYZ);
+        assert!((pano_from_lidar.translation - expected).length() < 1e-12);
+        assert!((pano_from_lidar.yaw_pitch_roll().0 - LIDAR_YAW).abs() < 1e-12);
+        let odom_from_base = tf.lookup("odom", "base_link", START_NS + PERIOD_NS / 2).unwrap();
+        assert!((odom_from_base.translation.x - SPEED * 0.05).abs() < 1e-9);
+    }
+}
