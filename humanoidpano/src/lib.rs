@@ -1,6 +1,7 @@
 //! The HumanoidPano perception system (panoramic camera + LiDAR -> BEV semantic map).
 //! Owns geometry, the BEV grid, metrics and augmentation; must not know about UI or file formats.
 
+pub mod augment;
 pub mod bev;
 pub mod classes;
 pub mod equirect;
