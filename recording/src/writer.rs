@@ -320,78 +320,36 @@ where
         return Err(Error::EmptyFile { path: input.to_path_buf() });
     }
 
-    let mut writer: Option<RecordingWriter> = None;
-    let mut schemas_by_id: HashMap<u16, Arc<mcap::Schema<'static>>> = HashMap::new();
-    let mut channels_by_id: HashMap<u16, ChannelArc> = HashMap::new();
-    let mut dropped: HashSet<u16> = HashSet::new();
+    let mut records = mcap::read::ChunkFlattener::new(&map)?;
+    let profile = match records.next() {
+        Some(Ok(Record::Header(header))) => header.profile,
+        Some(Err(e)) => return Err(e.into()),
+        _ => return Err(Error::NotMcap { found: map.iter().take(8).copied().collect() }),
+    };
+    let mut copier = Copier {
+        writer: RecordingWriter::create_with_profile(output, options, &profile)?,
+        drop_topics,
+        schemas_by_id: HashMap::new(),
+        channels_by_id: HashMap::new(),
+        dropped: HashSet::new(),
+    };
+    // Register the input's schemas and channels first, so that channels the callback adds never take
+    // an id that a later record of the input uses.
+    let (schemas, channels) = input_schemas_and_channels(&map)?;
+    for schema in &schemas {
+        copier.schema(schema.id, &schema.name, &schema.encoding, &schema.data)?;
+    }
+    for channel in channels {
+        copier.channel(channel)?;
+    }
 
-    for record in mcap::read::ChunkFlattener::new(&map)? {
-        let record = record?;
-        if let Record::Header(header) = &record {
-            if writer.is_none() {
-                writer = Some(RecordingWriter::create_with_profile(output, options, &header.profile)?);
-            }
-            continue;
-        }
-        let Some(w) = writer.as_mut() else {
-            return Err(Error::CorruptRecord {
-                offset: 8,
-                reason: "the first record is not a Header".into(),
-            });
-        };
-        match record {
+    for record in records {
+        let Copier { writer: w, channels_by_id, dropped, .. } = &mut copier;
+        match record? {
             Record::Schema { header, data } => {
-                w.mcap()?.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
-                schemas_by_id.entry(header.id).or_insert_with(|| {
-                    Arc::new(mcap::Schema {
-                        id: header.id,
-                        name: header.name.clone(),
-                        encoding: header.encoding.clone(),
-                        data: Cow::Owned(data.into_owned()),
-                    })
-                });
+                copier.schema(header.id, &header.name, &header.encoding, &data)?
             }
-            Record::Channel(channel) => {
-                if drop_topics.contains(&channel.topic.as_str()) {
-                    dropped.insert(channel.id);
-                    continue;
-                }
-                let schema = match channel.schema_id {
-                    0 => None,
-                    id => Some(
-                        schemas_by_id
-                            .get(&id)
-                            .cloned()
-                            .ok_or(mcap::McapError::UnknownSchema(channel.topic.clone(), id))?,
-                    ),
-                };
-                w.mcap()?.add_channel_with_id(
-                    channel.id,
-                    channel.schema_id,
-                    &channel.topic,
-                    &channel.message_encoding,
-                    &channel.metadata,
-                )?;
-                if !w.channels.contains_key(&channel.topic) {
-                    let schema_name = schema.as_ref().map_or(String::new(), |s| s.name.clone());
-                    if let Some(schema) = &schema {
-                        w.schema_ids.entry(schema.name.clone()).or_insert(schema.id);
-                    }
-                    w.channels.insert(
-                        channel.topic.clone(),
-                        ChannelInfo { id: channel.id, schema_name, next_sequence: 0 },
-                    );
-                }
-                channels_by_id.entry(channel.id).or_insert_with(|| {
-                    Arc::new(mcap::Channel {
-                        id: channel.id,
-                        topic: channel.topic,
-                        schema,
-                        message_encoding: channel.message_encoding,
-                        metadata: channel.metadata,
-                    })
-                });
-            }
+            Record::Channel(channel) => copier.channel(channel)?,
             Record::Message { header, data } => {
                 if dropped.contains(&header.channel_id) {
                     continue;
@@ -431,5 +389,116 @@ where
             _ => {}
         }
     }
-    writer.ok_or_else(|| Error::NotMcap { found: map.iter().take(8).copied().collect() })
+    Ok(copier.writer)
+}
+
+/// The copy in progress: the output and what it knows of the input's schemas and channels.
+struct Copier<'d> {
+    writer: RecordingWriter,
+    drop_topics: &'d [&'d str],
+    schemas_by_id: HashMap<u16, Arc<mcap::Schema<'static>>>,
+    channels_by_id: HashMap<u16, ChannelArc>,
+    dropped: HashSet<u16>,
+}
+
+impl Copier<'_> {
+    fn schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) -> Result<()> {
+        self.writer.mcap()?.add_schema_with_id(id, name, encoding, data)?;
+        self.schemas_by_id.entry(id).or_insert_with(|| {
+            Arc::new(mcap::Schema {
+                id,
+                name: name.to_owned(),
+                encoding: encoding.to_owned(),
+                data: Cow::Owned(data.to_vec()),
+            })
+        });
+        Ok(())
+    }
+
+    fn channel(&mut self, channel: mcap::records::Channel) -> Result<()> {
+        if self.drop_topics.contains(&channel.topic.as_str()) {
+            self.dropped.insert(channel.id);
+            return Ok(());
+        }
+        let schema = match channel.schema_id {
+            0 => None,
+            id => Some(
+                self.schemas_by_id
+                    .get(&id)
+                    .cloned()
+                    .ok_or(mcap::McapError::UnknownSchema(channel.topic.clone(), id))?,
+            ),
+        };
+        let w = &mut self.writer;
+        w.mcap()?.add_channel_with_id(
+            channel.id,
+            channel.schema_id,
+            &channel.topic,
+            &channel.message_encoding,
+            &channel.metadata,
+        )?;
+        if !w.channels.contains_key(&channel.topic) {
+            let schema_name = schema.as_ref().map_or(String::new(), |s| s.name.clone());
+            if let Some(schema) = &schema {
+                w.schema_ids.entry(schema.name.clone()).or_insert(schema.id);
+            }
+            w.channels
+                .insert(channel.topic.clone(), ChannelInfo { id: channel.id, schema_name, next_sequence: 0 });
+        }
+        self.channels_by_id.entry(channel.id).or_insert_with(|| {
+            Arc::new(mcap::Channel {
+                id: channel.id,
+                topic: channel.topic,
+                schema,
+                message_encoding: channel.message_encoding,
+                metadata: channel.metadata,
+            })
+        });
+        Ok(())
+    }
+}
+
+/// Every schema and channel of an MCAP, sorted by id: from its summary, or by reading the whole file
+/// when it has none.
+fn input_schemas_and_channels(
+    map: &[u8],
+) -> Result<(Vec<Arc<mcap::Schema<'static>>>, Vec<mcap::records::Channel>)> {
+    let mut schemas: BTreeMap<u16, Arc<mcap::Schema<'static>>> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, mcap::records::Channel> = BTreeMap::new();
+    match mcap::Summary::read(map) {
+        Ok(Some(summary)) if !summary.channels.is_empty() => {
+            schemas.extend(summary.schemas.iter().map(|(&id, s)| (id, s.clone())));
+            channels.extend(summary.channels.iter().map(|(&id, c)| {
+                let channel = mcap::records::Channel {
+                    id,
+                    schema_id: c.schema.as_ref().map_or(0, |s| s.id),
+                    topic: c.topic.clone(),
+                    message_encoding: c.message_encoding.clone(),
+                    metadata: c.metadata.clone(),
+                };
+                (id, channel)
+            }));
+        }
+        _ => {
+            for record in mcap::read::ChunkFlattener::new(map)? {
+                match record? {
+                    Record::Schema { header, data } => {
+                        schemas.entry(header.id).or_insert_with(|| {
+                            Arc::new(mcap::Schema {
+                                id: header.id,
+                                name: header.name,
+                                encoding: header.encoding,
+                                data: Cow::Owned(data.into_owned()),
+                            })
+                        });
+                    }
+                    Record::Channel(channel) => {
+                        channels.entry(channel.id).or_insert(channel);
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    Ok((schemas.into_values().collect(), channels.into_values().collect()))
 }
