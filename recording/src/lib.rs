@@ -8,6 +8,8 @@ pub mod frames;
 pub mod image_decode;
 pub mod msgs;
 pub mod pointcloud;
+pub mod synth;
+pub mod synthetic_load;
 pub mod tf;
 pub mod writer;
 
