@@ -35,8 +35,8 @@ fn open_and_seek(c: &mut Criterion) {
     });
 
     let recording = Recording::open(&path).expect("open");
-    let (lidar, _) = recording.channel_by_topic("/livox/lidar").expect("lidar topic");
-    let (start, end) = recording.time_range_ns().expect("messages");
+    let (lidar, info) = recording.channel_by_topic("/livox/lidar").expect("lidar topic");
+    let (start, end) = (info.first_log_time_ns.expect("scans"), info.last_log_time_ns.expect("scans"));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     // Random times: almost every seek lands in a chunk that is not cached, so this includes decompression.
     group.bench_function("seek_random_and_read_scan", |b| {
@@ -52,6 +52,15 @@ fn open_and_seek(c: &mut Criterion) {
                 recording.message_at_or_before(lidar, rng.random_range(start..=end)).map(|m| m.log_time_ns),
             )
         })
+    });
+    group.finish();
+
+    // Without the summary (a truncated or index-less file): every chunk is decompressed and scanned.
+    let mut group = c.benchmark_group("container_linear");
+    group.sample_size(10).measurement_time(Duration::from_secs(30));
+    let options = recording::file::OpenOptions { force_linear_scan: true, strict: false };
+    group.bench_function("open_linear_scan_1gb", |b| {
+        b.iter(|| black_box(Recording::open_with(&path, options).expect("open")))
     });
     group.finish();
 }
