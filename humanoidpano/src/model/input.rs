@@ -9,7 +9,7 @@ use crate::bev::{BevGrid, BevHeights};
 use crate::equirect::SphericalCoords;
 use crate::error::{Error, Result};
 use crate::geometry::Isometry3;
-use crate::image::{DepthImage, RgbImage};
+use crate::image::{DepthImage, ImageF32, RgbImage};
 
 use super::view_transform::QuerySet;
 
@@ -214,23 +214,50 @@ pub fn resize_area(
     Ok(out)
 }
 
-/// The network input `[C_in, H, W]`: normalised RGB resampled to `width x height`, plus D / 10 m (0 where
-/// empty) when `depth` is given. The depth image must already be `width x height`.
-pub fn image_tensor(
-    rgb: &RgbImage,
-    depth: Option<&DepthImage>,
-    width: usize,
-    height: usize,
-    device: &Device,
-) -> Result<Tensor> {
-    let src: Vec<f32> = rgb.data.iter().map(|&b| b as f32 / 255.0).collect();
-    let resized = resize_area(&src, rgb.width as usize, rgb.height as usize, 3, width, height)?;
+/// An RGB8 panorama resampled (area average) to `width x height`, values in [0, 1].
+pub fn resize_rgb(rgb: &RgbImage, width: usize, height: usize) -> Result<ImageF32> {
+    let src: Vec<f32> = rgb.data.iter().map(|&b| b as f32 * (1.0 / 255.0)).collect();
+    let data = resize_area(&src, rgb.width as usize, rgb.height as usize, 3, width, height)?;
+    ImageF32::from_raw(width as u32, height as u32, 3, data)
+}
+
+/// Downsamples a sparse depth panorama by keeping, per target pixel, the nearest valid range among the
+/// source pixels it covers (a z-buffer at the lower resolution; averaging would invent surfaces).
+pub fn downsample_depth(depth: &DepthImage, width: usize, height: usize) -> Result<DepthImage> {
+    let mut out = DepthImage::new(width as u32, height as u32)?;
+    let (sw, sh) = (depth.width as usize, depth.height as usize);
+    for (k, &r) in depth.depth_m.iter().enumerate() {
+        if !(r > 0.0 && r.is_finite()) {
+            continue;
+        }
+        let (c, row) = (k % sw, k / sw);
+        let tc = (c * width / sw).min(width - 1);
+        let tr = (row * height / sh).min(height - 1);
+        let d = &mut out.depth_m[tr * width + tc];
+        if *d == 0.0 || r < *d {
+            *d = r;
+        }
+    }
+    Ok(out)
+}
+
+/// The network input `[C_in, H, W]`: normalised RGB (values in [0, 1] in, ImageNet statistics), plus
+/// D / 10 m (0 where empty) when `depth` is given; the depth image must have the panorama's size.
+pub fn image_tensor(pano: &ImageF32, depth: Option<&DepthImage>, device: &Device) -> Result<Tensor> {
+    let (width, height) = (pano.width as usize, pano.height as usize);
+    if pano.channels != 3 || pano.data.len() != width * height * 3 {
+        return Err(Error::LengthMismatch {
+            what: "rgb panorama",
+            expected: width * height * 3,
+            actual: pano.data.len(),
+        });
+    }
     let n = width * height;
     let channels = 3 + usize::from(depth.is_some());
     let mut planar = vec![0f32; channels * n];
     for i in 0..n {
         for c in 0..3 {
-            planar[c * n + i] = (resized[i * 3 + c] - IMAGE_MEAN[c]) / IMAGE_STD[c];
+            planar[c * n + i] = (pano.data[i * 3 + c] - IMAGE_MEAN[c]) / IMAGE_STD[c];
         }
     }
     if let Some(d) = depth {
@@ -249,6 +276,51 @@ pub fn image_tensor(
     }
     Tensor::from_vec(planar, (channels, height, width), device)
         .map_err(|e| Error::Model { what: "image tensor", message: e.to_string() })
+}
+
+/// Everything the network needs for one frame.
+#[derive(Clone, Debug)]
+pub struct PreparedFrame {
+    /// `[C_in, H, W]`.
+    pub image: Tensor,
+    pub queries: BevQueries,
+}
+
+/// Builds the network input from a panorama at the model's size (values in [0, 1]) and a depth panorama
+/// of any size: P comes from D's pseudo point cloud (the paper's route), D enters the network downsampled
+/// when the config asks for it. `pano_from_bev` is identity when no gravity reference is known.
+pub fn prepare_frame(
+    cfg: &super::ModelConfig,
+    pano: &ImageF32,
+    depth: &DepthImage,
+    pano_from_bev: &Isometry3,
+    device: &Device,
+) -> Result<PreparedFrame> {
+    if pano.width as usize != cfg.image_width || pano.height as usize != cfg.image_height {
+        return Err(Error::ShapeMismatch {
+            what: "model panorama",
+            a_width: pano.width as usize,
+            a_height: pano.height as usize,
+            b_width: cfg.image_width,
+            b_height: cfg.image_height,
+        });
+    }
+    let bev_from_pano = pano_from_bev.inverse();
+    let mut points = Vec::new();
+    crate::projection::depth_to_points_into(depth, &bev_from_pano, &mut points);
+    let queries = BevQueries::from_points(cfg.grid, &points, pano_from_bev)?;
+    let small;
+    let d = if cfg.depth_input {
+        small = if depth.width as usize == cfg.image_width && depth.height as usize == cfg.image_height {
+            depth.clone()
+        } else {
+            downsample_depth(depth, cfg.image_width, cfg.image_height)?
+        };
+        Some(&small)
+    } else {
+        None
+    };
+    Ok(PreparedFrame { image: image_tensor(pano, d, device)?, queries })
 }
 
 /// Resamples a label map of another grid onto `grid` by cell centres (nearest). Cells whose centre falls

@@ -11,6 +11,10 @@ pub mod train;
 pub mod view_transform;
 pub mod weights;
 
+/// The candle crates the model is built on, for callers that make tensors.
+pub use candle_core;
+pub use candle_nn;
+
 use candle_core::{DType, Device, Module as _, Tensor};
 use candle_nn::{Conv2d, VarBuilder};
 use serde::{Deserialize, Serialize};
