@@ -4,10 +4,13 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use glam::{DVec3, Vec3};
+use humanoidpano::bev::{BevGrid, BevHeights, DEFAULT_Z_CLIP_M};
 use humanoidpano::equirect::Equirect;
 use humanoidpano::geometry::Isometry3;
+use humanoidpano::image::RgbImage;
 use humanoidpano::lidar::LidarPoint;
 use humanoidpano::projection::{DepthImage, ProjectionOptions, Projector, rasterise_depth};
+use humanoidpano::rotate::{rotate_rgb, sphere_rotation};
 use rand::{Rng as _, SeedableRng as _};
 
 fn cloud(n: usize, seed: u64) -> Vec<LidarPoint> {
@@ -55,5 +58,42 @@ fn bench_projection(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_projection);
+fn bench_bev(c: &mut Criterion) {
+    let mut group = c.benchmark_group("bev");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let points: Vec<Vec3> = (0..1_000_000)
+        .map(|_| {
+            Vec3::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), rng.random_range(-1.6..1.2))
+        })
+        .collect();
+    let mut heights = BevHeights::empty(BevGrid::PAPER).unwrap();
+    group.throughput(Throughput::Elements(points.len() as u64));
+    group.bench_function("rasterise_1m/500x500", |b| {
+        b.iter(|| {
+            heights.height_m.fill(0.0);
+            heights.observed.fill(false);
+            black_box(heights.accumulate(black_box(&points), DEFAULT_Z_CLIP_M))
+        })
+    });
+    group.finish();
+}
+
+fn bench_rotation(c: &mut Criterion) {
+    let mut group = c.benchmark_group("rotate");
+    group.sample_size(10);
+    let rotation = sphere_rotation(0.1, -0.05, 0.0);
+    for (w, h) in [(2048u32, 1024u32), (5760, 2880)] {
+        let mut img = RgbImage::new(w, h).unwrap();
+        for (k, b) in img.data.iter_mut().enumerate() {
+            *b = (k * 7 % 251) as u8;
+        }
+        group.throughput(Throughput::Elements(w as u64 * h as u64));
+        group.bench_function(format!("rgb/{w}x{h}"), |b| {
+            b.iter(|| black_box(rotate_rgb(black_box(&img), rotation)))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_projection, bench_bev, bench_rotation);
 criterion_main!(benches);

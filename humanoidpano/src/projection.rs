@@ -79,9 +79,11 @@ impl ProjectionOptions {
 
 /// Projects LiDAR points into one equirectangular panorama.
 ///
-/// The hot path is f32 with the polynomial [`atan2_f32`] (about 2.5e-7 rad), so `u` carries at most about
-/// 3e-4 px of error at 7680 px width (most of it the f32 rounding of `u` itself, half an ulp = 2.4e-4 px
-/// above u = 4096); use [`Equirect::direction_to_pixel`] (f64) where calibration needs more.
+/// The hot path is f32 with the polynomial [`atan2_f32`] (about 2.5e-7 rad). Together with the f32
+/// transform (which loses relative precision for points close to the camera) and the f32 rounding of `u`
+/// (half an ulp = 2.4e-4 px above u = 4096), the ray of (u, v) is within 1e-6 rad of the true one: measured
+/// worst 6.7e-7 rad, i.e. 8.2e-4 px along a row and 4.2e-4 px in v at 7680 px width, over 300 000 random
+/// points and extrinsics. Use [`Equirect::direction_to_pixel`] (f64) where calibration needs more.
 #[derive(Clone, Copy, Debug)]
 pub struct Projector {
     equirect: Equirect,
