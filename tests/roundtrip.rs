@@ -824,3 +824,73 @@ fn copy_and_add_keeps_everything_and_adds_channels() -> Result<()> {
     assert!(!out2.exists());
     Ok(())
 }
+
+#[test]
+fn copy_and_add_of_a_foreign_file_without_summary() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let input = dir.path().join("foreign.mcap");
+    {
+        let options = mcap::WriteOptions::new()
+            .profile("")
+            .compression(None)
+            .repeat_channels(false)
+            .repeat_schemas(false)
+            .compression_threads(0);
+        let mut w = options.create(std::io::BufWriter::new(std::fs::File::create(&input)?))?;
+        // A schemaless JSON channel with a high id and a CDR channel with a non-default id.
+        let json = w.add_channel_with_id(40, 0, "/notes", "json", &BTreeMap::new())?;
+        let schema =
+            w.add_schema_with_id(9, TfMessage::SCHEMA_NAME, "ros2msg", TfMessage::schema_text().as_bytes())?;
+        let tf = w.add_channel_with_id(7, schema, "/tf", "cdr", &BTreeMap::new())?;
+        let header = |channel_id, sequence, t| mcap::records::MessageHeader {
+            channel_id,
+            sequence,
+            log_time: t,
+            publish_time: t + 1,
+        };
+        w.write_to_known_channel(&header(json, 5, 10), b"{\"a\": 1}")?;
+        w.write_to_known_channel(&header(tf, 9, 20), &ros2::encode(&tf_message())?)?;
+        w.finish()?;
+    }
+    let bytes = std::fs::read(&input)?;
+    let summary = mcap::Summary::read(&bytes)?.context("summary")?;
+    assert!(summary.channels.is_empty(), "the input must exercise the no-summary path");
+
+    let output = dir.path().join("copy.mcap");
+    let mut seen = Vec::new();
+    let writer = copy_and_add(&input, &output, &WriterOptions::default(), &[], |msg, w| {
+        seen.push((msg.channel.topic.clone(), msg.channel.schema.as_ref().map(|s| s.name.clone())));
+        w.write("/tf/added", &tf_message(), msg.log_time)
+    })?;
+    writer.finish()?;
+    assert_eq!(
+        seen,
+        [("/notes".to_owned(), None), ("/tf".to_owned(), Some(TfMessage::SCHEMA_NAME.to_owned()))]
+    );
+
+    let copied = std::fs::read(&output)?;
+    let summary = mcap::Summary::read(&copied)?.context("summary")?;
+    let ids: BTreeMap<&str, u16> = summary.channels.values().map(|c| (c.topic.as_str(), c.id)).collect();
+    assert_eq!(ids["/notes"], 40);
+    assert_eq!(ids["/tf"], 7);
+    assert!(![40, 7].contains(&ids["/tf/added"]));
+    let messages: Vec<_> = mcap::MessageStream::new(&copied)?.collect::<Result<_, _>>()?;
+    let summary_of =
+        |m: &mcap::Message<'_>| (m.channel.topic.clone(), m.sequence, m.log_time, m.publish_time);
+    assert_eq!(
+        messages.iter().map(summary_of).collect::<Vec<_>>(),
+        [
+            ("/notes".to_owned(), 5, 10, 11),
+            ("/tf/added".to_owned(), 0, 10, 10),
+            ("/tf".to_owned(), 9, 20, 21),
+            ("/tf/added".to_owned(), 1, 20, 20),
+        ]
+    );
+    assert_eq!(messages[0].data.as_ref(), b"{\"a\": 1}");
+    let Some(Ok(mcap::records::Record::Header(header))) = mcap::read::LinearReader::new(&copied)?.next()
+    else {
+        anyhow::bail!("no header");
+    };
+    assert_eq!(header.profile, "", "the input's profile is kept");
+    Ok(())
+}

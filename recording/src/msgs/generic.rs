@@ -590,21 +590,23 @@ impl Decoder<'_> {
         keep: bool,
     ) -> Result<Option<Value>> {
         let what = || format!("{def_name}.{}", field.name);
-        let min_size = self.min_size(&field.base, 0);
         let count = match field.array {
-            ArrayKind::Single => return self.read_element(r, field, &what(), depth, keep),
+            ArrayKind::Single => return self.read_element(r, field, &field.name, depth, keep),
             ArrayKind::Fixed(n) => {
-                if n.saturating_mul(min_size) > r.remaining() {
+                let needed = n.saturating_mul(self.min_size(&field.base, 0));
+                if needed > r.remaining() {
                     return Err(Error::Truncated {
                         what: what(),
                         offset: r.position() + crate::msgs::cdr::ENCAPSULATION_LEN,
-                        needed: n.saturating_mul(min_size),
+                        needed,
                         len: r.position() + r.remaining() + crate::msgs::cdr::ENCAPSULATION_LEN,
                     });
                 }
                 n
             }
-            ArrayKind::Bounded(_) | ArrayKind::Unbounded => r.read_sequence_len(min_size, &what())?,
+            ArrayKind::Bounded(_) | ArrayKind::Unbounded => {
+                r.read_sequence_len(self.min_size(&field.base, 0), &what())?
+            }
         };
         if let ArrayKind::Bounded(max) = field.array
             && count > max
@@ -617,9 +619,9 @@ impl Decoder<'_> {
         if let BaseType::Prim(prim) = field.base {
             // Fixed-size elements: one alignment, one bounds check, convert only what is kept.
             if count > 0 {
-                r.align(prim.size(), &what())?;
+                r.align(prim.size(), &field.name)?;
             }
-            let bytes = r.take(count.saturating_mul(prim.size()), &what())?;
+            let bytes = r.take(count.saturating_mul(prim.size()), &field.name)?;
             if !keep {
                 return Ok(None);
             }
@@ -637,7 +639,7 @@ impl Decoder<'_> {
         let mut items = Vec::with_capacity(if keep { count.min(self.limits.max_array_items) } else { 0 });
         for i in 0..count {
             let keep_item = keep && i < self.limits.max_array_items;
-            if let Some(item) = self.read_element(r, field, &what(), depth, keep_item)? {
+            if let Some(item) = self.read_element(r, field, &field.name, depth, keep_item)? {
                 items.push(item);
             }
         }

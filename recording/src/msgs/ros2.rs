@@ -4,7 +4,7 @@
 use glam::{DQuat, DVec3};
 use humanoidpano::Isometry3;
 
-use crate::msgs::cdr::{CdrReader, CdrWriter};
+use crate::msgs::cdr::{CdrReader, CdrWriter, Primitive as _};
 use crate::msgs::schemas;
 use crate::msgs::types::{
     BevMap, CameraInfo, CompressedImage, FieldType, Header, Image, LivoxCustomMsg, LivoxPoint, PointCloud2,
@@ -377,11 +377,32 @@ impl Ros2Message for TfMessage {
 // ---------------------------------------------------------------------------------------------------------
 // livox_ros_driver2/msg/CustomMsg
 
-fn read_livox_point(r: &mut CdrReader<'_>) -> Result<LivoxPoint> {
-    let offset_time = r.read_u32("CustomPoint.offset_time")?;
-    let [x, y, z] = r.read_f32_array::<3>("CustomPoint.xyz")?;
-    let [reflectivity, tag, line] = r.read_byte_array::<3>("CustomPoint.reflectivity/tag/line")?;
-    Ok(LivoxPoint { offset_time, x, y, z, reflectivity, tag, line })
+/// Bytes of one `CustomPoint` with its trailing padding: offset_time (4), xyz (12), 3 bytes, 1 pad.
+const LIVOX_POINT_STRIDE: usize = 20;
+
+/// The points of a CustomMsg in one bulk read: after the (4-aligned) count, point i starts at
+/// `20 * i`, and the last one has no trailing pad.
+fn read_livox_points(r: &mut CdrReader<'_>) -> Result<Vec<LivoxPoint>> {
+    let count = r.read_sequence_len(LIVOX_POINT_STRIDE - 1, "CustomMsg.points")?;
+    if count == 0 {
+        return Ok(Vec::new());
+    }
+    let bytes = r.take(count * LIVOX_POINT_STRIDE - 1, "CustomMsg.points")?;
+    let big_endian = r.is_big_endian();
+    let u32_at = |p: &[u8], at: usize| u32::from_bytes(&p[at..at + 4], big_endian);
+    let f32_at = |p: &[u8], at: usize| f32::from_bytes(&p[at..at + 4], big_endian);
+    Ok(bytes
+        .chunks(LIVOX_POINT_STRIDE)
+        .map(|p| LivoxPoint {
+            offset_time: u32_at(p, 0),
+            x: f32_at(p, 4),
+            y: f32_at(p, 8),
+            z: f32_at(p, 12),
+            reflectivity: p[16],
+            tag: p[17],
+            line: p[18],
+        })
+        .collect())
 }
 
 pub fn decode_livox_custom(data: &[u8]) -> Result<LivoxCustomMsg> {
@@ -391,8 +412,7 @@ pub fn decode_livox_custom(data: &[u8]) -> Result<LivoxCustomMsg> {
     let point_num = r.read_u32("CustomMsg.point_num")?;
     let lidar_id = r.read_u8("CustomMsg.lidar_id")?;
     let rsvd = r.read_byte_array::<3>("CustomMsg.rsvd")?;
-    // offset_time (4) + xyz (12) + reflectivity, tag, line (3)
-    let points = read_sequence(&mut r, 19, "CustomMsg.points", read_livox_point)?;
+    let points = read_livox_points(&mut r)?;
     Ok(LivoxCustomMsg { header, timebase, point_num, lidar_id, rsvd, points })
 }
 
@@ -700,5 +720,44 @@ mod tests {
         assert_eq!(bytes[datatype_at], 7);
         bytes[datatype_at] = 9;
         assert!(matches!(decode_point_cloud2(&bytes), Err(Error::InvalidValue { .. })));
+    }
+
+    #[test]
+    fn livox_points_decode_in_both_byte_orders() {
+        let points = [(7u32, [1.0f32, -2.0, 0.5], [10u8, 0x10, 3]), (9, [4.0, 5.0, 6.0], [20, 0, 1])];
+        for big_endian in [false, true] {
+            let mut data = vec![0, u8::from(!big_endian), 0, 0];
+            let u32b = |v: u32| if big_endian { v.to_be_bytes() } else { v.to_le_bytes() };
+            let f32b = |v: f32| if big_endian { v.to_be_bytes() } else { v.to_le_bytes() };
+            data.extend_from_slice(&u32b(0)); // stamp sec
+            data.extend_from_slice(&u32b(5)); // stamp nanosec
+            data.extend_from_slice(&u32b(1)); // frame_id "" (NUL only)
+            data.extend_from_slice(&[0, 0, 0, 0]); // NUL + pad to 16 for the u64
+            data.extend_from_slice(&if big_endian { 99u64.to_be_bytes() } else { 99u64.to_le_bytes() });
+            data.extend_from_slice(&u32b(2)); // point_num
+            data.extend_from_slice(&[1, 0, 0, 0]); // lidar_id, rsvd
+            data.extend_from_slice(&u32b(2)); // points count
+            for (i, (t, xyz, bytes)) in points.iter().enumerate() {
+                data.extend_from_slice(&u32b(*t));
+                xyz.iter().for_each(|v| data.extend_from_slice(&f32b(*v)));
+                data.extend_from_slice(bytes);
+                if i == 0 {
+                    data.push(0);
+                }
+            }
+            let msg = decode_livox_custom(&data).unwrap();
+            assert_eq!(msg.header.stamp_ns, 5);
+            assert_eq!(msg.timebase, 99);
+            assert_eq!(msg.points.len(), 2);
+            assert_eq!(
+                msg.points[1],
+                LivoxPoint { offset_time: 9, x: 4.0, y: 5.0, z: 6.0, reflectivity: 20, tag: 0, line: 1 }
+            );
+            assert_eq!(msg.points[0].line, 3);
+            if !big_endian {
+                assert_eq!(encode(&msg).unwrap(), data);
+            }
+            assert!(decode_livox_custom(&data[..data.len() - 1]).is_err());
+        }
     }
 }
