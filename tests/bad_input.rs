@@ -217,6 +217,37 @@ fn foxglove_cloud_pose_is_applied_to_the_scan() {
     assert!((scan.points[0].position - Vec3::new(0.0, 1.0, 1.0)).length() < 1e-6, "{:?}", scan.points[0]);
 }
 
+#[test]
+fn foxglove_cloud_pose_out_of_f32_range_drops_points() {
+    // Regression (fuzz/regressions/decode_message/crash-92e239b1...): a finite f64 pose translation of
+    // 1e300 made the f32 positions infinite after the pose was applied.
+    let points = f32_le(&[1.0, 2.0, 3.0]);
+    let mut cloud = PointCloud2 {
+        header: header("base_link"),
+        height: 1,
+        width: 1,
+        fields: vec![
+            PointField { name: "x".into(), offset: 0, datatype: FieldType::F32, count: 1 },
+            PointField { name: "y".into(), offset: 4, datatype: FieldType::F32, count: 1 },
+            PointField { name: "z".into(), offset: 8, datatype: FieldType::F32, count: 1 },
+        ],
+        is_bigendian: false,
+        point_step: 12,
+        row_step: 12,
+        data: &points,
+        is_dense: true,
+        pose: Isometry3::from_translation(DVec3::new(1e300, 0.0, 0.0)),
+    };
+    let bytes = foxglove::encode_point_cloud(&cloud).unwrap();
+    let FoxgloveMsg::PointCloud2(decoded) = foxglove::decode("foxglove.PointCloud", &bytes).unwrap() else {
+        panic!()
+    };
+    assert!(pointcloud::scan_from_cloud(&decoded).unwrap().points.is_empty());
+    cloud.pose = Isometry3::from_translation(DVec3::new(1e30, 0.0, 0.0));
+    let scan = pointcloud::scan_from_cloud(&cloud).unwrap();
+    assert_eq!(scan.points.len(), 1, "1e30 still fits an f32");
+}
+
 // =========================================================================================================
 // PointCloud2 layouts
 

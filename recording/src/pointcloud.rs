@@ -201,29 +201,44 @@ pub fn describe_layout(cloud: &PointCloud2<'_>) -> String {
 pub fn scan_from_cloud(cloud: &PointCloud2<'_>) -> Result<LidarScan> {
     let layout = CloudLayout::of(cloud)?;
     let stamp_ns = cloud.header.stamp_ns;
+    let frame_id = cloud.header.frame_id.clone();
+    if layout.width == 0 || layout.height == 0 {
+        return Ok(LidarScan { stamp_ns, frame_id, points: Vec::new() });
+    }
+    // In bounds: CloudLayout::of checked row_step * (height - 1) + point_step * width <= data.len().
+    let row_bytes = layout.point_step * layout.width;
+    let rows = || (0..layout.height).map(|row| &cloud.data[row * layout.row_step..][..row_bytes]);
+    let unit = match &layout.time {
+        Some((_, slot, TimeKind::Absolute)) => rows()
+            .flat_map(|row| row.chunks_exact(layout.point_step))
+            .map(|p| read_f64(p, *slot, layout.is_bigendian))
+            .find(|t| t.is_finite())
+            .map(|t| absolute_unit(t, stamp_ns)),
+        _ => None,
+    };
     let mut points = Vec::with_capacity(layout.width * layout.height);
-    for row in 0..layout.height {
-        // In bounds: CloudLayout::of checked row_step * (height - 1) + point_step * width <= data.len().
-        let start = row * layout.row_step;
-        let row_bytes = &cloud.data[start..start + layout.point_step * layout.width];
-        if layout.is_livox() {
-            decode_livox_row(row_bytes, stamp_ns, &mut points);
+    let livox = layout.is_livox();
+    for row in rows() {
+        if livox {
+            decode_livox_row(row, stamp_ns, unit, &mut points);
         } else {
-            decode_generic_row(&layout, row_bytes, stamp_ns, &mut points);
+            decode_generic_row(&layout, row, stamp_ns, unit, &mut points);
         }
     }
-    let mut scan = LidarScan { stamp_ns, frame_id: cloud.header.frame_id.clone(), points };
+    let mut scan = LidarScan { stamp_ns, frame_id, points };
     if cloud.pose != Isometry3::IDENTITY {
         apply_pose(&mut scan, &cloud.pose);
     }
     Ok(scan)
 }
 
-/// Maps every point through `frame_from_points` (f64 arithmetic, stored back as f32).
+/// Maps every point through `frame_from_points` (f64 arithmetic, stored back as f32). Points the pose
+/// carries out of the f32 range are dropped, like other non-finite points.
 pub fn apply_pose(scan: &mut LidarScan, frame_from_points: &Isometry3) {
     for point in &mut scan.points {
         point.position = frame_from_points.transform_point(point.position.as_dvec3()).as_vec3();
     }
+    scan.points.retain(|point| point.position.is_finite());
 }
 
 /// Converts a `livox_ros_driver2/msg/CustomMsg`: time is `timebase + offset_time` made relative to the
@@ -270,13 +285,12 @@ fn offset_from_absolute_ns(absolute_ns: f64, stamp_ns: u64) -> i64 {
     saturate_i64(absolute.saturating_sub(i128::from(stamp_ns)))
 }
 
-fn decode_livox_row(row: &[u8], stamp_ns: u64, points: &mut Vec<LidarPoint>) {
+fn decode_livox_row(row: &[u8], stamp_ns: u64, unit: Option<AbsoluteUnit>, points: &mut Vec<LidarPoint>) {
     // Fixed-size chunks make every byte index below a constant, so the loop has no bounds checks.
     let (chunks, _) = row.as_chunks::<26>();
     let f32_at = |p: &[u8; 26], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
     let f64_at = |p: &[u8; 26]| f64::from_le_bytes([p[18], p[19], p[20], p[21], p[22], p[23], p[24], p[25]]);
-    let first_time = chunks.iter().map(f64_at).find(|t| t.is_finite());
-    let scale = match first_time.map(|t| absolute_unit(t, stamp_ns)) {
+    let scale = match unit {
         Some(AbsoluteUnit::Seconds) => 1e9,
         _ => 1.0,
     };
@@ -346,17 +360,16 @@ fn read_i128(point: &[u8], slot: FieldSlot, big_endian: bool) -> Option<i128> {
     }
 }
 
-fn decode_generic_row(layout: &CloudLayout, row: &[u8], stamp_ns: u64, points: &mut Vec<LidarPoint>) {
+/// `unit`: the scan's absolute-time unit, when the time field is `timestamp`.
+fn decode_generic_row(
+    layout: &CloudLayout,
+    row: &[u8],
+    stamp_ns: u64,
+    unit: Option<AbsoluteUnit>,
+    points: &mut Vec<LidarPoint>,
+) {
     let be = layout.is_bigendian;
     let time = layout.time.as_ref().map(|(_, slot, kind)| (*slot, *kind));
-    let absolute_unit = match time {
-        Some((slot, TimeKind::Absolute)) => row
-            .chunks_exact(layout.point_step)
-            .map(|p| read_f64(p, slot, be))
-            .find(|t| t.is_finite())
-            .map(|t| absolute_unit(t, stamp_ns)),
-        _ => None,
-    };
     for p in row.chunks_exact(layout.point_step) {
         let position =
             DVec3::new(read_f64(p, layout.x, be), read_f64(p, layout.y, be), read_f64(p, layout.z, be))
@@ -372,7 +385,7 @@ fn decode_generic_row(layout: &CloudLayout, row: &[u8], stamp_ns: u64, points: &
                 None => read_f64(p, slot, be).round() as i64,
             },
             Some((slot, TimeKind::OffsetSeconds)) => (read_f64(p, slot, be) * 1e9).round() as i64,
-            Some((slot, TimeKind::Absolute)) => match (read_i128(p, slot, be), absolute_unit) {
+            Some((slot, TimeKind::Absolute)) => match (read_i128(p, slot, be), unit) {
                 (Some(value), Some(AbsoluteUnit::Seconds)) => {
                     saturate_i64(value.saturating_mul(1_000_000_000).saturating_sub(i128::from(stamp_ns)))
                 }
@@ -450,7 +463,7 @@ mod tests {
         assert!((scan.points[0].time_offset_ns - 1_000).abs() <= 256, "{}", scan.points[0].time_offset_ns);
         assert!((scan.points[1].time_offset_ns + 2_048).abs() <= 256);
         let mut generic = Vec::new();
-        decode_generic_row(&layout, &data, stamp, &mut generic);
+        decode_generic_row(&layout, &data, stamp, Some(AbsoluteUnit::Ns), &mut generic);
         assert_eq!(generic, scan.points);
         assert_eq!(
             describe_layout(&c),
