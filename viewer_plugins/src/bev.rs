@@ -1,0 +1,466 @@
+//! BEV view: predicted | ground truth | error maps side by side in class colours, with the observed mask,
+//! the robot pose and heading, hover readout and the click that selects the cell the SDA views follow.
+//! Must not score recordings (the metrics view does) or read files.
+
+use std::sync::Arc;
+
+use egui::{Color32, ColorImage, Pos2, Rect, Sense, Stroke, TextureOptions, Ui, pos2, vec2};
+use humanoidpano::classes::{class_name, class_rgb};
+use recording::msgs::BevMap;
+use serde::{Deserialize, Serialize};
+
+use crate::context::ViewerContext;
+use crate::view_frame::ViewFrame;
+use crate::{ViewerPlugin, serde_settings};
+
+/// Largest grid drawn (cells); bigger maps are refused with a note rather than allocated.
+pub const MAX_CELLS: usize = 4 << 20;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BevSettings {
+    pub show_error: bool,
+    /// Dim cells outside the observed mask.
+    pub dim_unobserved: bool,
+    pub show_legend: bool,
+    pub show_robot: bool,
+}
+
+impl Default for BevSettings {
+    fn default() -> Self {
+        Self { show_error: true, dim_unobserved: true, show_legend: true, show_robot: true }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PanelKind {
+    Predicted,
+    GroundTruth,
+    Error,
+}
+
+impl PanelKind {
+    pub fn title(self) -> &'static str {
+        match self {
+            PanelKind::Predicted => "predicted",
+            PanelKind::GroundTruth => "ground truth",
+            PanelKind::Error => "error",
+        }
+    }
+}
+
+/// One of the side-by-side maps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BevPanel {
+    pub kind: PanelKind,
+    pub image: Option<Arc<ColorImage>>,
+    /// Why there is no image.
+    pub note: Option<String>,
+}
+
+/// What [`prepare`] produces.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BevDrawables {
+    pub rows: u32,
+    pub cols: u32,
+    pub resolution_m: f32,
+    pub panels: Vec<BevPanel>,
+    /// Classes present in either map, ascending.
+    pub legend: Vec<u8>,
+    /// Agreement on observed ground-truth cells.
+    pub observed_accuracy: Option<f64>,
+}
+
+const UNOBSERVED: Color32 = Color32::from_rgb(28, 28, 32);
+const AGREE: Color32 = Color32::from_rgb(40, 150, 70);
+const DISAGREE: Color32 = Color32::from_rgb(225, 50, 50);
+
+fn check_map(map: &BevMap) -> Result<(), String> {
+    let n = map.cell_count();
+    if n == 0 || n > MAX_CELLS {
+        return Err(format!("grid {}x{} is empty or above {MAX_CELLS} cells", map.rows, map.cols));
+    }
+    if map.labels.len() != n {
+        return Err(format!("{} labels for {n} cells", map.labels.len()));
+    }
+    if !map.observed.is_empty() && map.observed.len() != n {
+        return Err(format!("observed mask of {} for {n} cells", map.observed.len()));
+    }
+    Ok(())
+}
+
+fn class_image(map: &BevMap, dim_unobserved: bool) -> ColorImage {
+    let pixels = (0..map.cell_count())
+        .map(|k| {
+            let [r, g, b] = class_rgb(map.labels[k]);
+            let c = Color32::from_rgb(r, g, b);
+            if dim_unobserved && !map.is_observed(k) { c.gamma_multiply(0.3).to_opaque() } else { c }
+        })
+        .collect();
+    ColorImage::new([map.cols as usize, map.rows as usize], pixels)
+}
+
+/// Class images, error map and legend of the frame's BEV maps (pure).
+pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
+    let gt = frame.frame.bev_gt.as_ref().map(|m| (m, check_map(m)));
+    let pred = frame.frame.bev_pred.as_ref().map(|m| (m, check_map(m)));
+    let mut out = BevDrawables::default();
+    if let Some((m, _)) = gt.as_ref().or(pred.as_ref()) {
+        (out.rows, out.cols, out.resolution_m) = (m.rows, m.cols, m.resolution_m);
+    }
+    let panel = |kind, map: &Option<(&BevMap, Result<(), String>)>, missing: &str| match map {
+        None => BevPanel { kind, image: None, note: Some(missing.into()) },
+        Some((_, Err(why))) => BevPanel { kind, image: None, note: Some(format!("malformed map: {why}")) },
+        Some((m, Ok(()))) => {
+            BevPanel { kind, image: Some(Arc::new(class_image(m, settings.dim_unobserved))), note: None }
+        }
+    };
+    out.panels.push(panel(
+        PanelKind::Predicted,
+        &pred,
+        "no prediction in this frame (run `hpano infer` or pass --weights)",
+    ));
+    out.panels.push(panel(PanelKind::GroundTruth, &gt, "no ground truth in this frame"));
+    if settings.show_error {
+        let error = match (&gt, &pred) {
+            (Some((g, Ok(()))), Some((p, Ok(())))) if (g.rows, g.cols) == (p.rows, p.cols) => {
+                let (mut agree, mut observed) = (0usize, 0usize);
+                let pixels = (0..g.cell_count())
+                    .map(|k| {
+                        if !g.is_observed(k) {
+                            return UNOBSERVED;
+                        }
+                        observed += 1;
+                        if g.labels[k] == p.labels[k] {
+                            agree += 1;
+                            AGREE
+                        } else {
+                            DISAGREE
+                        }
+                    })
+                    .collect();
+                out.observed_accuracy = (observed > 0).then(|| agree as f64 / observed as f64);
+                BevPanel {
+                    kind: PanelKind::Error,
+                    image: Some(Arc::new(ColorImage::new([g.cols as usize, g.rows as usize], pixels))),
+                    note: None,
+                }
+            }
+            (Some((g, Ok(()))), Some((p, Ok(())))) => BevPanel {
+                kind: PanelKind::Error,
+                image: None,
+                note: Some(format!("grids differ: {}x{} vs {}x{}", p.rows, p.cols, g.rows, g.cols)),
+            },
+            _ => BevPanel { kind: PanelKind::Error, image: None, note: Some("needs both maps".into()) },
+        };
+        out.panels.push(error);
+    }
+    let mut present = [false; 256];
+    for (m, ok) in gt.iter().chain(pred.iter()) {
+        if ok.is_ok() {
+            m.labels.iter().for_each(|&l| present[l as usize] = true);
+        }
+    }
+    out.legend = (0..=255u8).filter(|&k| present[k as usize]).collect();
+    out
+}
+
+/// The cell (row, col) under `pos` in a panel drawn in `rect`.
+pub fn cell_at(rect: Rect, rows: u32, cols: u32, pos: Pos2) -> Option<(u32, u32)> {
+    if !rect.contains(pos) || rows == 0 || cols == 0 {
+        return None;
+    }
+    let c = ((pos.x - rect.left()) / rect.width() * cols as f32) as u32;
+    let r = ((pos.y - rect.top()) / rect.height() * rows as f32) as u32;
+    Some((r.min(rows - 1), c.min(cols - 1)))
+}
+
+/// Hover text of a cell: position, classes, height and confidence.
+pub fn describe_cell(frame: &ViewFrame, cell: (u32, u32)) -> String {
+    let (r, c) = cell;
+    let mut text = format!("cell ({r}, {c})");
+    let f = &frame.frame;
+    if let Some(m) = f.bev_gt.as_ref().or(f.bev_pred.as_ref()) {
+        let res = m.resolution_m as f64;
+        let x = (m.rows as f64 / 2.0 - r as f64 - 0.5) * res;
+        let y = (m.cols as f64 / 2.0 - c as f64 - 0.5) * res;
+        text.push_str(&format!("  x {x:.2} m, y {y:.2} m"));
+    }
+    for (label, map) in [("ground truth", &f.bev_gt), ("predicted", &f.bev_pred)] {
+        let Some(m) = map else { continue };
+        let Some(k) = m.index(r, c) else { continue };
+        let Some(&class) = m.labels.get(k) else { continue };
+        let observed = if m.is_observed(k) { "" } else { " (unobserved)" };
+        text.push_str(&format!("\n{label}: {}{observed}", class_name(class).unwrap_or("unknown class")));
+        if let Some(h) = m.heights.get(k).filter(|h| h.is_finite()) {
+            text.push_str(&format!(", height {h:.2} m"));
+        }
+        if let Some(p) = m.confidence.get(k) {
+            text.push_str(&format!(", confidence {p:.2}"));
+        }
+    }
+    text
+}
+
+#[derive(Debug, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct BevPlugin {
+    pub settings: BevSettings,
+    #[serde(skip)]
+    cache: Option<(u64, BevSettings, BevDrawables)>,
+    #[serde(skip)]
+    panel_rects: Vec<(PanelKind, Rect)>,
+}
+
+impl BevPlugin {
+    /// Where the last `ui()` drew each map (screen points), e.g. for tests that click a cell.
+    pub fn panel_rects(&self) -> &[(PanelKind, Rect)] {
+        &self.panel_rects
+    }
+
+    /// The screen centre of cell (row, col) in the last drawn panel of `kind`.
+    pub fn cell_centre_on_screen(&self, kind: PanelKind, cell: (u32, u32)) -> Option<Pos2> {
+        let (_, rect) = self.panel_rects.iter().find(|(k, _)| *k == kind)?;
+        let (rows, cols) = self.cache.as_ref().map(|(_, _, d)| (d.rows, d.cols))?;
+        (cell.0 < rows && cell.1 < cols).then(|| {
+            rect.min
+                + vec2(
+                    (cell.1 as f32 + 0.5) * rect.width() / cols as f32,
+                    (cell.0 as f32 + 0.5) * rect.height() / rows as f32,
+                )
+        })
+    }
+
+    fn drawables(&mut self, frame: &ViewFrame) -> &BevDrawables {
+        let stale = !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.frame.stamp_ns && *s == self.settings);
+        if stale {
+            self.cache = Some((frame.frame.stamp_ns, self.settings.clone(), prepare(frame, &self.settings)));
+        }
+        &self.cache.as_ref().expect("filled above").2
+    }
+}
+
+impl ViewerPlugin for BevPlugin {
+    fn id(&self) -> &'static str {
+        "bev"
+    }
+
+    fn name(&self) -> &'static str {
+        "BEV"
+    }
+
+    serde_settings!();
+
+    fn ui(&mut self, ui: &mut Ui, ctx: &mut ViewerContext<'_>) {
+        let s = &mut self.settings;
+        ui.horizontal_wrapped(|ui| {
+            ui.checkbox(&mut s.show_error, "error");
+            ui.checkbox(&mut s.dim_unobserved, "dim unobserved");
+            ui.checkbox(&mut s.show_robot, "robot");
+            ui.checkbox(&mut s.show_legend, "legend");
+        });
+        let Some(frame) = ctx.frame else {
+            ui.label("no frame loaded");
+            return;
+        };
+        let settings = self.settings.clone();
+        let stamp = frame.frame.stamp_ns;
+        let d = self.drawables(frame);
+        if d.rows == 0 {
+            ui.label("no BEV maps in this frame");
+            return;
+        }
+        ui.horizontal_wrapped(|ui| {
+            ui.label(format!("{} x {} cells of {:.0} cm", d.rows, d.cols, d.resolution_m * 100.0));
+            if let Some(acc) = d.observed_accuracy {
+                ui.label(format!("observed accuracy {:.1} %", acc * 100.0));
+            }
+            match ctx.selection.bev_cell {
+                Some(cell) => ui.label(format!("selected {cell:?}")),
+                None => ui.label("click a cell to select it"),
+            };
+        });
+        let legend_height = if settings.show_legend { 44.0 } else { 0.0 };
+        let avail = ui.available_size() - vec2(0.0, legend_height + 20.0);
+        let n = d.panels.len().max(1) as f32;
+        let gap = 8.0;
+        let aspect = d.cols as f32 / d.rows.max(1) as f32;
+        let side_w = ((avail.x - gap * (n - 1.0)) / n).min(avail.y.max(32.0) * aspect).max(32.0);
+        let size = vec2(side_w, side_w / aspect);
+        let mut clicked = None;
+        let mut hovered = None;
+        let mut rects = Vec::new();
+        ui.horizontal(|ui| {
+            for panel in &d.panels {
+                ui.vertical(|ui| {
+                    ui.label(panel.kind.title());
+                    let (rect, response) = ui.allocate_exact_size(size, Sense::click());
+                    rects.push((panel.kind, rect));
+                    let painter = ui.painter_at(rect);
+                    match &panel.image {
+                        Some(image) => {
+                            let name = format!("bev_{}", panel.kind.title());
+                            let tex = ctx.textures.get_or_upload(
+                                ui.ctx(),
+                                &name,
+                                stamp,
+                                TextureOptions::NEAREST,
+                                || image.clone(),
+                            );
+                            painter.image(
+                                tex.id(),
+                                rect,
+                                Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
+                                Color32::WHITE,
+                            );
+                        }
+                        None => {
+                            painter.rect_filled(rect, 0.0, Color32::from_gray(30));
+                            let note = panel.note.as_deref().unwrap_or("");
+                            painter.text(
+                                rect.center(),
+                                egui::Align2::CENTER_CENTER,
+                                wrap(note, 28),
+                                egui::FontId::proportional(12.0),
+                                Color32::LIGHT_GRAY,
+                            );
+                        }
+                    }
+                    let cell_size = vec2(rect.width() / d.cols as f32, rect.height() / d.rows as f32);
+                    if settings.show_robot {
+                        // The BEV origin is the camera; +x (forward) is up.
+                        let o = rect.center();
+                        let s = (rect.width() * 0.03).max(5.0);
+                        painter.add(egui::Shape::convex_polygon(
+                            vec![o + vec2(0.0, -1.6 * s), o + vec2(-s, s), o + vec2(s, s)],
+                            Color32::WHITE,
+                            Stroke::new(1.0, Color32::BLACK),
+                        ));
+                    }
+                    if let Some((r, c)) = ctx.selection.bev_cell {
+                        let min = rect.min + vec2(c as f32 * cell_size.x, r as f32 * cell_size.y);
+                        painter.rect_stroke(
+                            Rect::from_min_size(min, cell_size).expand(2.0),
+                            0.0,
+                            Stroke::new(2.0, Color32::YELLOW),
+                            egui::StrokeKind::Outside,
+                        );
+                    }
+                    if let Some(pos) = response.hover_pos() {
+                        hovered = cell_at(rect, d.rows, d.cols, pos);
+                    }
+                    if response.clicked()
+                        && let Some(pos) = response.interact_pointer_pos()
+                    {
+                        clicked = cell_at(rect, d.rows, d.cols, pos);
+                    }
+                });
+                ui.add_space(gap);
+            }
+        });
+        match hovered {
+            Some(cell) => ui.label(describe_cell(frame, cell)),
+            None => ui.label("hover a cell for its classes and height"),
+        };
+        if settings.show_legend {
+            ui.horizontal_wrapped(|ui| {
+                for &k in &d.legend {
+                    let [r, g, b] = class_rgb(k);
+                    let (rect, _) = ui.allocate_exact_size(vec2(10.0, 10.0), Sense::hover());
+                    ui.painter().rect_filled(rect, 2.0, Color32::from_rgb(r, g, b));
+                    ui.label(class_name(k).unwrap_or("?"));
+                }
+            });
+        }
+        if let Some(cell) = clicked {
+            ctx.selection.bev_cell = Some(cell);
+        }
+        self.panel_rects = rects;
+    }
+}
+
+fn wrap(text: &str, width: usize) -> String {
+    let mut out = String::new();
+    let mut line = 0;
+    for word in text.split_whitespace() {
+        if line > 0 && line + word.len() > width {
+            out.push('\n');
+            line = 0;
+        } else if line > 0 {
+            out.push(' ');
+            line += 1;
+        }
+        out.push_str(word);
+        line += word.len();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::panorama::tests::frame_with;
+
+    fn map(labels: Vec<u8>, observed: Vec<u8>) -> BevMap {
+        BevMap { rows: 2, cols: 2, resolution_m: 0.5, labels, observed, ..Default::default() }
+    }
+
+    #[test]
+    fn error_map_compares_observed_cells() {
+        let mut frame = frame_with(&[], None);
+        frame.frame.bev_gt = Some(map(vec![1, 2, 3, 4], vec![1, 1, 1, 0]));
+        frame.frame.bev_pred = Some(map(vec![1, 5, 3, 9], vec![]));
+        let d = prepare(&frame, &BevSettings::default());
+        assert_eq!((d.rows, d.cols), (2, 2));
+        assert_eq!(d.panels.len(), 3);
+        let error = d.panels[2].image.as_ref().unwrap();
+        assert_eq!(error.pixels, [AGREE, DISAGREE, AGREE, UNOBSERVED]);
+        assert_eq!(d.observed_accuracy, Some(2.0 / 3.0));
+        assert_eq!(d.legend, [1, 2, 3, 4, 5, 9]);
+        let gt = d.panels[1].image.as_ref().unwrap();
+        let [r, g, b] = class_rgb(1);
+        assert_eq!(gt.pixels[0], Color32::from_rgb(r, g, b));
+        assert_ne!(
+            gt.pixels[3],
+            {
+                let [r, g, b] = class_rgb(4);
+                Color32::from_rgb(r, g, b)
+            },
+            "unobserved is dimmed"
+        );
+    }
+
+    #[test]
+    fn missing_and_malformed_maps_are_explained() {
+        let mut frame = frame_with(&[], None);
+        frame.frame.bev_gt = Some(map(vec![1, 2, 3, 4], vec![]));
+        let d = prepare(&frame, &BevSettings::default());
+        assert!(
+            d.panels[0].image.is_none() && d.panels[0].note.as_deref().unwrap().contains("no prediction")
+        );
+        assert!(d.panels[1].image.is_some());
+        assert!(d.panels[2].note.is_some());
+        frame.frame.bev_pred = Some(map(vec![1, 2], vec![]));
+        let d = prepare(&frame, &BevSettings::default());
+        assert!(d.panels[0].note.as_deref().unwrap().contains("malformed"));
+        let empty = prepare(&frame_with(&[], None), &BevSettings::default());
+        assert_eq!(empty.rows, 0);
+    }
+
+    #[test]
+    fn cell_picking_and_description() {
+        let rect = Rect::from_min_size(pos2(10.0, 10.0), vec2(100.0, 100.0));
+        assert_eq!(cell_at(rect, 2, 2, pos2(20.0, 90.0)), Some((1, 0)));
+        assert_eq!(cell_at(rect, 2, 2, pos2(110.0, 110.0)), Some((1, 1)));
+        assert_eq!(cell_at(rect, 2, 2, pos2(5.0, 50.0)), None);
+        let mut frame = frame_with(&[], None);
+        let mut gt = map(vec![1, 2, 3, 4], vec![]);
+        gt.heights = vec![0.1, 0.2, 0.3, f32::NAN];
+        frame.frame.bev_gt = Some(gt);
+        let text = describe_cell(&frame, (0, 1));
+        assert!(
+            text.contains("floor") && text.contains("0.20 m") && text.contains("x 0.25 m, y -0.25 m"),
+            "{text}"
+        );
+    }
+}

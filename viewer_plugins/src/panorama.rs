@@ -1,0 +1,640 @@
+//! Panorama + LiDAR view: the equirectangular image with the scan projected through `pano_from_lidar`
+//! (turbo by range or intensity, z-buffer occlusion), zoom/pan across the seam, hover readout, SDA samples.
+//! Must not decode images or read files: the frame arrives decoded.
+
+use egui::{Color32, Mesh, Pos2, Rect, Sense, Stroke, Ui, Vec2, pos2, vec2};
+use humanoidpano::projection::{ProjectedPoint, ProjectionOptions, Projector, rasterise_depth};
+use humanoidpano::{Equirect, image::DepthImage};
+use serde::{Deserialize, Serialize};
+
+use crate::colormap::{legend, turbo_range};
+use crate::context::{HoveredPoint, ViewerContext};
+use crate::sda::{QueryGeometry, head_colour, layer_to_show, query_geometry};
+use crate::view_frame::ViewFrame;
+use crate::{ViewerPlugin, serde_settings};
+
+/// What colours the points.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ColorBy {
+    #[default]
+    Range,
+    Intensity,
+}
+
+/// The view's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PanoramaSettings {
+    pub show_points: bool,
+    pub color_by: ColorBy,
+    /// Square side, screen points.
+    pub point_size: f32,
+    pub opacity: f32,
+    pub min_range_m: f32,
+    pub max_range_m: f32,
+    /// Hide points behind nearer ones (a z-buffer at 1/`occlusion_cell_px` of the panorama's resolution).
+    pub occlusion: bool,
+    pub occlusion_cell_px: u32,
+    pub show_sda: bool,
+    /// SDA layer to draw (`None`: the last).
+    pub sda_layer: Option<u32>,
+}
+
+impl Default for PanoramaSettings {
+    fn default() -> Self {
+        Self {
+            show_points: true,
+            color_by: ColorBy::Range,
+            point_size: 3.0,
+            opacity: 0.9,
+            min_range_m: 0.1,
+            max_range_m: 20.0,
+            occlusion: true,
+            occlusion_cell_px: 4,
+            show_sda: true,
+            sda_layer: None,
+        }
+    }
+}
+
+/// A projected LiDAR point ready to draw.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PanoPoint {
+    /// Recorded-panorama pixels.
+    pub u: f32,
+    pub v: f32,
+    pub range_m: f32,
+    pub intensity: f32,
+    /// Index in the frame's scan.
+    pub scan_index: u32,
+    pub color: Color32,
+}
+
+/// What [`prepare`] produces.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PanoramaDrawables {
+    pub pano_size: [u32; 2],
+    pub points: Vec<PanoPoint>,
+    /// Colour scale ends (metres or intensity units) and its label.
+    pub color_range: (f32, f32),
+    pub scan_points: usize,
+    pub outside_range: usize,
+    pub occluded: usize,
+    /// Why there are no points, when there are none to show.
+    pub points_note: Option<String>,
+    /// Every traced query of the shown layer (the UI picks the selected cell's).
+    pub sda: Vec<QueryGeometry>,
+    pub sda_note: Option<String>,
+    pub num_heads: u32,
+}
+
+impl PanoramaDrawables {
+    /// The SDA query of `cell`, if traced.
+    pub fn sda_of(&self, cell: (u32, u32)) -> Option<&QueryGeometry> {
+        self.sda.iter().find(|q| q.cell == cell)
+    }
+}
+
+/// Projects the frame's scan onto its panorama and reads its SDA trace (pure).
+pub fn prepare(frame: &ViewFrame, settings: &PanoramaSettings) -> PanoramaDrawables {
+    let [width, height] = frame.pano_size;
+    let mut out = PanoramaDrawables { pano_size: frame.pano_size, ..Default::default() };
+    let equirect = Equirect::new(width, height);
+    match (&frame.frame.scan, frame.frame.pano_from_lidar) {
+        (None, _) => out.points_note = Some("no LiDAR scan paired with this frame".into()),
+        (Some(_), None) => {
+            out.points_note = Some("no pano_from_lidar transform: the tf tree does not connect them".into())
+        }
+        (Some(scan), Some(pano_from_lidar)) => {
+            out.scan_points = scan.points.len();
+            let options = ProjectionOptions {
+                min_range_m: settings.min_range_m.max(0.0),
+                max_range_m: settings.max_range_m,
+                ..Default::default()
+            };
+            match Projector::new(equirect, pano_from_lidar, options) {
+                Err(err) => out.points_note = Some(format!("projection: {err}")),
+                Ok(projector) => {
+                    let projected = projector.project(&scan.points);
+                    project_points(&mut out, &projected, equirect, settings);
+                }
+            }
+        }
+    }
+    match &frame.frame.sda {
+        None => {
+            out.sda_note = Some("no SDA trace in this frame (run `hpano infer` or pass --weights)".into())
+        }
+        Some(trace) => {
+            out.num_heads = trace.num_heads;
+            match layer_to_show(trace, settings.sda_layer) {
+                None => out.sda_note = Some("the SDA trace holds no queries".into()),
+                Some(layer) => {
+                    out.sda = trace
+                        .queries
+                        .iter()
+                        .filter(|q| q.layer == layer)
+                        .map(|q| query_geometry(trace, q, frame.pano_size))
+                        .collect();
+                }
+            }
+        }
+    }
+    out
+}
+
+fn project_points(
+    out: &mut PanoramaDrawables,
+    projected: &[ProjectedPoint],
+    equirect: Equirect,
+    settings: &PanoramaSettings,
+) {
+    let visible = projected.iter().filter(|p| p.visible).count();
+    out.outside_range = projected.len() - visible;
+    let depth = if settings.occlusion {
+        let cell = settings.occlusion_cell_px.max(1);
+        DepthImage::new(equirect.width.div_ceil(cell), equirect.height.div_ceil(cell)).ok().map(|mut d| {
+            rasterise_depth(projected, equirect, &mut d);
+            d
+        })
+    } else {
+        None
+    };
+    let occluded = |p: &ProjectedPoint| {
+        let Some(d) = &depth else { return false };
+        let col = ((p.u * d.width as f32 / equirect.width as f32) as usize).min(d.width as usize - 1);
+        let row = ((p.v * d.height as f32 / equirect.height as f32) as usize).min(d.height as usize - 1);
+        // Keep points within 5 % (+ 10 cm) of the nearest range in their cell: the surface itself.
+        d.depth_m.get(row * d.width as usize + col).is_some_and(|&z| z > 0.0 && p.range_m > z * 1.05 + 0.1)
+    };
+    let (lo, hi) = match settings.color_by {
+        ColorBy::Range => (settings.min_range_m, settings.max_range_m),
+        ColorBy::Intensity => {
+            projected.iter().filter(|p| p.visible).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.intensity), hi.max(p.intensity))
+            })
+        }
+    };
+    let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
+    out.color_range = (lo, hi);
+    let alpha = settings.opacity.clamp(0.0, 1.0);
+    for (k, p) in projected.iter().enumerate() {
+        if !p.visible {
+            continue;
+        }
+        if occluded(p) {
+            out.occluded += 1;
+            continue;
+        }
+        let value = match settings.color_by {
+            ColorBy::Range => p.range_m,
+            ColorBy::Intensity => p.intensity,
+        };
+        out.points.push(PanoPoint {
+            u: p.u,
+            v: p.v,
+            range_m: p.range_m,
+            intensity: p.intensity,
+            scan_index: k as u32,
+            color: turbo_range(value, lo, hi).gamma_multiply(alpha),
+        });
+    }
+    if out.points.is_empty() {
+        out.points_note = Some(format!("none of {} points fall in the range limits", projected.len()));
+    }
+}
+
+/// The zoom / pan state, in recorded-panorama pixels (the centre column wraps).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PanoView {
+    pub zoom: f32,
+    /// View centre as fractions of width and height.
+    pub centre: [f32; 2],
+}
+
+impl Default for PanoView {
+    fn default() -> Self {
+        Self { zoom: 1.0, centre: [0.5, 0.5] }
+    }
+}
+
+/// Screen mapping of one paint: pano pixel (u + k W, v) <-> screen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PanoMapping {
+    pub rect: Rect,
+    pub size: Vec2,
+    /// Screen points per pano pixel.
+    pub scale: f32,
+    pub centre_px: Vec2,
+}
+
+impl PanoMapping {
+    pub fn new(rect: Rect, pano_size: [u32; 2], view: &PanoView) -> Self {
+        let size = vec2(pano_size[0].max(1) as f32, pano_size[1].max(1) as f32);
+        let fit = (rect.width() / size.x).min(rect.height() / size.y).max(1e-6);
+        let scale = fit * view.zoom.max(1.0);
+        let half_visible_v = rect.height() / scale / 2.0;
+        // Rows clamp: keep the image covering the view vertically when it can.
+        let cv = (view.centre[1] * size.y)
+            .clamp(half_visible_v.min(size.y / 2.0), (size.y - half_visible_v).max(size.y / 2.0));
+        Self { rect, size, scale, centre_px: vec2(view.centre[0] * size.x, cv) }
+    }
+
+    pub fn to_screen(&self, u: f32, v: f32) -> Pos2 {
+        self.rect.center() + (vec2(u, v) - self.centre_px) * self.scale
+    }
+
+    /// Pano pixel (u wrapped into [0, W)) under a screen position.
+    pub fn to_pano(&self, pos: Pos2) -> (f32, f32) {
+        let p = self.centre_px + (pos - self.rect.center()) / self.scale;
+        (p.x.rem_euclid(self.size.x), p.y)
+    }
+
+    /// The copies k (u + k W) that intersect the view.
+    pub fn copies(&self) -> std::ops::RangeInclusive<i32> {
+        let half = self.rect.width() / self.scale / 2.0;
+        let first = ((self.centre_px.x - half) / self.size.x).floor() as i32;
+        let last = ((self.centre_px.x + half) / self.size.x).floor() as i32;
+        first..=last
+    }
+}
+
+/// The panorama + LiDAR plugin.
+#[derive(Debug, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PanoramaPlugin {
+    pub settings: PanoramaSettings,
+    pub view: PanoView,
+    #[serde(skip)]
+    cache: Option<(u64, PanoramaSettings, PanoramaDrawables)>,
+}
+
+impl PanoramaPlugin {
+    fn drawables(&mut self, frame: &ViewFrame) -> &PanoramaDrawables {
+        let stale = !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.frame.stamp_ns && *s == self.settings);
+        if stale {
+            self.cache = Some((frame.frame.stamp_ns, self.settings.clone(), prepare(frame, &self.settings)));
+        }
+        &self.cache.as_ref().expect("filled above").2
+    }
+
+    fn controls(&mut self, ui: &mut Ui) {
+        let s = &mut self.settings;
+        ui.horizontal_wrapped(|ui| {
+            ui.checkbox(&mut s.show_points, "LiDAR");
+            egui::ComboBox::from_id_salt("pano_color_by")
+                .selected_text(match s.color_by {
+                    ColorBy::Range => "range",
+                    ColorBy::Intensity => "intensity",
+                })
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut s.color_by, ColorBy::Range, "range");
+                    ui.selectable_value(&mut s.color_by, ColorBy::Intensity, "intensity");
+                });
+            ui.add(egui::Slider::new(&mut s.point_size, 1.0..=10.0).text("size"));
+            ui.add(egui::Slider::new(&mut s.opacity, 0.05..=1.0).text("opacity"));
+            ui.add(
+                egui::DragValue::new(&mut s.min_range_m)
+                    .range(0.0..=s.max_range_m)
+                    .speed(0.1)
+                    .prefix("range ")
+                    .suffix(" m"),
+            );
+            ui.add(
+                egui::DragValue::new(&mut s.max_range_m)
+                    .range(s.min_range_m + 0.1..=500.0)
+                    .speed(0.1)
+                    .prefix("to ")
+                    .suffix(" m"),
+            );
+            ui.checkbox(&mut s.occlusion, "occlusion");
+            ui.checkbox(&mut s.show_sda, "SDA");
+            if ui.button("reset view").clicked() {
+                self.view = PanoView::default();
+            }
+        });
+    }
+}
+
+impl ViewerPlugin for PanoramaPlugin {
+    fn id(&self) -> &'static str {
+        "panorama"
+    }
+
+    fn name(&self) -> &'static str {
+        "Panorama + LiDAR"
+    }
+
+    serde_settings!();
+
+    fn ui(&mut self, ui: &mut Ui, ctx: &mut ViewerContext<'_>) {
+        self.controls(ui);
+        let Some(frame) = ctx.frame else {
+            ui.label("no frame loaded");
+            return;
+        };
+        let texture = ctx.textures.pano(ui.ctx(), frame);
+        let settings = self.settings.clone();
+        let mut view = self.view;
+        let drawables = self.drawables(frame);
+        ui.horizontal_wrapped(|ui| {
+            if settings.show_points {
+                match &drawables.points_note {
+                    Some(note) => {
+                        ui.label(note);
+                    }
+                    None => {
+                        let (label, unit) = match settings.color_by {
+                            ColorBy::Range => ("range", " m"),
+                            ColorBy::Intensity => ("intensity", ""),
+                        };
+                        legend(ui, label, drawables.color_range.0, drawables.color_range.1, unit);
+                        ui.label(format!(
+                            "{} of {} points ({} occluded, {} outside range)",
+                            drawables.points.len(),
+                            drawables.scan_points,
+                            drawables.occluded,
+                            drawables.outside_range
+                        ));
+                    }
+                }
+            }
+            if let Some(note) = &drawables.sda_note {
+                ui.label(note);
+            }
+        });
+        let readout_height = 2.0 * ui.text_style_height(&egui::TextStyle::Body) + 4.0;
+        let size = ui.available_size() - vec2(0.0, readout_height);
+        let (rect, response) = ui.allocate_exact_size(size.max(vec2(64.0, 32.0)), Sense::click_and_drag());
+        // Zoom about the cursor, drag to pan (columns wrap), double-click resets.
+        if response.hovered() {
+            let (scroll, zoom_delta) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
+            let factor = zoom_delta * (scroll / 200.0).exp();
+            if factor != 1.0
+                && let Some(pointer) = response.hover_pos()
+            {
+                let before = PanoMapping::new(rect, drawables.pano_size, &view);
+                let anchor = before.centre_px + (pointer - rect.center()) / before.scale;
+                view.zoom = (view.zoom * factor).clamp(1.0, 64.0);
+                let after = PanoMapping::new(rect, drawables.pano_size, &view);
+                let centre = anchor - (pointer - rect.center()) / after.scale;
+                view.centre = [centre.x / after.size.x, centre.y / after.size.y];
+            }
+        }
+        if response.dragged() {
+            let m = PanoMapping::new(rect, drawables.pano_size, &view);
+            let delta = response.drag_delta() / m.scale;
+            view.centre[0] = (view.centre[0] - delta.x / m.size.x).rem_euclid(1.0);
+            view.centre[1] = (view.centre[1] - delta.y / m.size.y).clamp(0.0, 1.0);
+        }
+        if response.double_clicked() {
+            view = PanoView::default();
+        }
+        let mapping = PanoMapping::new(rect, drawables.pano_size, &view);
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_gray(20));
+        for k in mapping.copies() {
+            let offset = k as f32 * mapping.size.x;
+            let image_rect = Rect::from_two_pos(
+                mapping.to_screen(offset, 0.0),
+                mapping.to_screen(offset + mapping.size.x, mapping.size.y),
+            );
+            match &texture {
+                Some(t) => {
+                    painter.image(
+                        t.id(),
+                        image_rect,
+                        Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
+                        Color32::WHITE,
+                    );
+                }
+                None => {
+                    painter.rect_filled(image_rect, 0.0, Color32::from_gray(40));
+                }
+            }
+        }
+        if texture.is_none() {
+            let why = frame.pano_error.as_deref().unwrap_or("panorama not decoded");
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                why,
+                egui::FontId::proportional(14.0),
+                Color32::LIGHT_RED,
+            );
+        }
+        if settings.show_points {
+            let mut mesh = Mesh::default();
+            let half = settings.point_size / 2.0;
+            for k in mapping.copies() {
+                let offset = k as f32 * mapping.size.x;
+                for p in &drawables.points {
+                    let c = mapping.to_screen(p.u + offset, p.v);
+                    if rect.expand(half).contains(c) {
+                        mesh.add_colored_rect(
+                            Rect::from_center_size(c, Vec2::splat(settings.point_size)),
+                            p.color,
+                        );
+                    }
+                }
+            }
+            painter.add(mesh);
+        }
+        if settings.show_sda
+            && let Some(cell) = ctx.selection.bev_cell
+            && let Some(q) = drawables.sda_of(cell)
+        {
+            paint_sda(&painter, &mapping, q);
+        }
+        // Hover readout: pixel, longitude / latitude, nearest point.
+        let mut readout = String::from("hover the panorama for pixel, longitude/latitude and point readout");
+        let mut hovered = None;
+        if let Some(pos) = response.hover_pos() {
+            let (u, v) = mapping.to_pano(pos);
+            let equirect = Equirect::new(drawables.pano_size[0].max(1), drawables.pano_size[1].max(1));
+            let lon = equirect.u_to_phi(u as f64).to_degrees();
+            let lat = equirect.v_to_lat(v as f64).to_degrees();
+            readout = format!("pixel ({u:.1}, {v:.1})  lon {lon:.2}°  lat {lat:.2}°");
+            if settings.show_points
+                && let Some((p, dist)) = nearest_point(&drawables.points, &mapping, pos)
+                && dist <= settings.point_size.max(6.0)
+                && let Some(lidar) =
+                    frame.frame.scan.as_ref().and_then(|s| s.points.get(p.scan_index as usize))
+            {
+                let xyz = lidar.position;
+                let frame_id = frame.frame.scan.as_ref().map_or("", |s| s.frame_id.as_str());
+                readout.push_str(&format!(
+                    "\npoint #{}: range {:.2} m, xyz ({:.2}, {:.2}, {:.2}) in {frame_id}, intensity {:.0}",
+                    p.scan_index, p.range_m, xyz.x, xyz.y, xyz.z, p.intensity
+                ));
+                hovered = Some(HoveredPoint {
+                    index: p.scan_index as usize,
+                    point_in_lidar: xyz.to_array(),
+                    range_m: p.range_m,
+                });
+                painter.circle_stroke(
+                    mapping.to_screen(p.u, p.v),
+                    settings.point_size + 2.0,
+                    Stroke::new(1.5, Color32::WHITE),
+                );
+            }
+            if response.clicked() {
+                ctx.selection.pano_pixel = Some((u, v));
+            }
+        }
+        ctx.selection.hovered_point = hovered;
+        ui.label(readout);
+        self.view = view;
+    }
+}
+
+/// The drawn point nearest to `pos` (any wrap copy) and its screen distance.
+fn nearest_point<'a>(
+    points: &'a [PanoPoint],
+    mapping: &PanoMapping,
+    pos: Pos2,
+) -> Option<(&'a PanoPoint, f32)> {
+    let (u, v) = mapping.to_pano(pos);
+    let width = mapping.size.x;
+    points
+        .iter()
+        .map(|p| {
+            let du = (p.u - u).abs();
+            let du = du.min(width - du);
+            (p, vec2(du, p.v - v).length() * mapping.scale)
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+fn paint_sda(painter: &egui::Painter, mapping: &PanoMapping, q: &QueryGeometry) {
+    for k in mapping.copies() {
+        let offset = k as f32 * mapping.size.x;
+        let at = |(u, v): (f32, f32)| mapping.to_screen(u + offset, v);
+        let s = at(q.s_pano_uv);
+        let s_prime = at(q.s_prime_pano_uv);
+        // Don't draw the S -> S' segment across the seam.
+        if (q.s_pano_uv.0 - q.s_prime_pano_uv.0).abs() < mapping.size.x / 2.0 {
+            painter.arrow(s, s_prime - s, Stroke::new(2.0, Color32::WHITE));
+        }
+        painter.circle_stroke(s, 6.0, Stroke::new(2.0, Color32::WHITE));
+        painter.circle_filled(s_prime, 3.0, Color32::WHITE);
+        for sample in &q.samples {
+            let radius = 2.0 + 10.0 * sample.weight.clamp(0.0, 1.0).sqrt();
+            let c = at(sample.pano_uv);
+            painter.circle(
+                c,
+                radius,
+                head_colour(sample.head).gamma_multiply(0.75),
+                Stroke::new(1.0, Color32::BLACK),
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::view_frame::ViewFrame;
+    use glam::{DQuat, DVec3, Vec3};
+    use humanoidpano::{Isometry3, LidarPoint, LidarScan};
+    use recording::frames::{Frame, Panorama};
+    use recording::image_decode::Rgb8Image;
+
+    pub(crate) fn frame_with(points: &[[f32; 3]], pano_from_lidar: Option<Isometry3>) -> ViewFrame {
+        let (w, h) = (64u32, 32u32);
+        let frame = Frame {
+            index: 0,
+            stamp_ns: 5,
+            pano_stamp_ns: 5,
+            pano_frame_id: "pano".into(),
+            pano: Panorama::Raw(Rgb8Image { width: w, height: h, data: vec![100; (w * h * 3) as usize] }),
+            scan: Some(LidarScan {
+                stamp_ns: 5,
+                frame_id: "livox_frame".into(),
+                points: points
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| LidarPoint {
+                        position: Vec3::from_array(*p),
+                        intensity: k as f32 * 10.0,
+                        time_offset_ns: 0,
+                    })
+                    .collect(),
+            }),
+            pano_from_lidar,
+            bev_gt: None,
+            bev_pred: None,
+            sda: None,
+            lidar_offset_ns: None,
+            bev_gt_offset_ns: None,
+            bev_pred_offset_ns: None,
+            sda_offset_ns: None,
+            warnings: vec![],
+        };
+        ViewFrame::decode(frame, 4096)
+    }
+
+    #[test]
+    fn projects_points_with_range_limits_and_colours() {
+        let frame =
+            frame_with(&[[2.0, 0.0, 0.0], [0.0, 5.0, 0.0], [50.0, 0.0, 0.0]], Some(Isometry3::IDENTITY));
+        let settings = PanoramaSettings { occlusion: false, ..Default::default() };
+        let d = prepare(&frame, &settings);
+        assert_eq!(d.scan_points, 3);
+        assert_eq!(d.outside_range, 1, "50 m is beyond max_range_m = 20");
+        assert_eq!(d.points.len(), 2);
+        // +x is the centre column; +y (left) is a quarter turn left of it.
+        assert!((d.points[0].u - 32.0).abs() < 1e-3 && (d.points[0].v - 16.0).abs() < 1e-3);
+        assert!((d.points[1].u - 16.0).abs() < 1e-3);
+        assert_eq!(d.points[0].range_m, 2.0);
+        assert_ne!(d.points[0].color, d.points[1].color, "different ranges, different colours");
+        assert!(d.sda_note.is_some(), "a frame without a trace says so");
+        assert!(d.points_note.is_none());
+    }
+
+    #[test]
+    fn occlusion_hides_points_behind_nearer_ones() {
+        let frame =
+            frame_with(&[[2.0, 0.0, 0.0], [6.0, 0.0, 0.0], [0.0, 4.0, 0.0]], Some(Isometry3::IDENTITY));
+        let on = prepare(&frame, &PanoramaSettings::default());
+        assert_eq!(on.occluded, 1);
+        assert_eq!(on.points.iter().map(|p| p.scan_index).collect::<Vec<_>>(), [0, 2]);
+        let off = prepare(&frame, &PanoramaSettings { occlusion: false, ..Default::default() });
+        assert_eq!(off.points.len(), 3);
+    }
+
+    #[test]
+    fn extrinsic_moves_points_and_missing_parts_are_explained() {
+        let yaw = Isometry3::new(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO);
+        let d = prepare(&frame_with(&[[3.0, 0.0, 0.0]], Some(yaw)), &PanoramaSettings::default());
+        assert!((d.points[0].u - 16.0).abs() < 1e-3, "a +90 deg yaw puts +x of the LiDAR on the left");
+        let none = prepare(&frame_with(&[[3.0, 0.0, 0.0]], None), &PanoramaSettings::default());
+        assert!(none.points.is_empty() && none.points_note.as_deref().unwrap().contains("pano_from_lidar"));
+        let bad = PanoramaSettings { min_range_m: 5.0, max_range_m: 1.0, ..Default::default() };
+        let err = prepare(&frame_with(&[[3.0, 0.0, 0.0]], Some(Isometry3::IDENTITY)), &bad);
+        assert!(err.points_note.as_deref().unwrap().contains("projection"));
+    }
+
+    #[test]
+    fn intensity_colouring_uses_the_scan_span() {
+        let frame =
+            frame_with(&[[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, -2.0, 0.0]], Some(Isometry3::IDENTITY));
+        let d = prepare(&frame, &PanoramaSettings { color_by: ColorBy::Intensity, ..Default::default() });
+        assert_eq!(d.color_range, (0.0, 20.0));
+    }
+
+    #[test]
+    fn mapping_wraps_columns_and_round_trips() {
+        let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(200.0, 100.0));
+        let view = PanoView { zoom: 2.0, centre: [0.0, 0.5] };
+        let m = PanoMapping::new(rect, [400, 200], &view);
+        assert_eq!(m.copies(), -1..=0, "centred on the seam, both sides show");
+        let (u, v) = m.to_pano(pos2(150.0, 50.0));
+        assert!((u - 50.0).abs() < 1e-3 && (v - 100.0).abs() < 1e-3);
+        let (u, _) = m.to_pano(pos2(50.0, 50.0));
+        assert!((u - 350.0).abs() < 1e-3, "left of the seam is the last columns");
+        let back = m.to_screen(350.0 - 400.0, 100.0);
+        assert!((back.x - 50.0).abs() < 1e-3);
+    }
+}

@@ -1,0 +1,57 @@
+//! GPU textures of the current frame, uploaded once per frame and shared by the plugins.
+//! Owns texture handles only; decoding and downscaling happen before (see `view_frame`).
+
+use std::sync::Arc;
+
+use egui::{ColorImage, TextureHandle, TextureOptions};
+
+use crate::view_frame::{ViewFrame, rgb_to_texture};
+
+/// Textures keyed by what they show (the panorama of one frame, a plugin's image of one frame).
+#[derive(Default)]
+pub struct TextureCache {
+    entries: Vec<(String, u64, TextureHandle)>,
+}
+
+impl std::fmt::Debug for TextureCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TextureCache").field("entries", &self.entries.len()).finish()
+    }
+}
+
+impl TextureCache {
+    /// The panorama texture of `frame` (uploaded on first use for this frame stamp).
+    pub fn pano(&mut self, ctx: &egui::Context, frame: &ViewFrame) -> Option<TextureHandle> {
+        let image = frame.pano_image.as_ref()?;
+        Some(self.get_or_upload(ctx, "pano", frame.frame.stamp_ns, TextureOptions::LINEAR, || image.clone()))
+    }
+
+    /// A texture for key `name` at `version`, made by `make` when the version changed. An image larger
+    /// than the GPU allows is box-downscaled rather than rejected.
+    pub fn get_or_upload(
+        &mut self,
+        ctx: &egui::Context,
+        name: &str,
+        version: u64,
+        options: TextureOptions,
+        make: impl FnOnce() -> Arc<ColorImage>,
+    ) -> TextureHandle {
+        if let Some((_, v, handle)) = self.entries.iter().find(|(n, _, _)| n == name)
+            && *v == version
+        {
+            return handle.clone();
+        }
+        let mut image = make();
+        let max_side = ctx.input(|i| i.max_texture_side);
+        if image.size[0] > max_side || image.size[1] > max_side {
+            let rgb: Vec<u8> = image.pixels.iter().flat_map(|c| [c.r(), c.g(), c.b()]).collect();
+            if let Some(small) = rgb_to_texture(image.size[0] as u32, image.size[1] as u32, &rgb, max_side) {
+                image = Arc::new(small);
+            }
+        }
+        let handle = ctx.load_texture(name, image, options);
+        self.entries.retain(|(n, _, _)| n != name);
+        self.entries.push((name.to_owned(), version, handle.clone()));
+        handle
+    }
+}

@@ -1,0 +1,172 @@
+//! The viewer's decoded frame: a `recording::frames::Frame` plus its panorama as texture-ready pixels
+//! (decoded once, downscaled under the GPU texture limit), and per-frame BEV scores. No I/O, no threads.
+
+use std::sync::Arc;
+
+use egui::{Color32, ColorImage};
+use humanoidpano::metrics::ConfusionMatrix;
+use recording::frames::Frame;
+use recording::msgs::BevMap;
+
+/// A frame as the plugins see it. Built once per frame time by the app's frame cache.
+#[derive(Clone, Debug)]
+pub struct ViewFrame {
+    pub frame: Frame,
+    /// The panorama's size as recorded, px.
+    pub pano_size: [u32; 2],
+    /// The panorama as texture pixels (possibly downscaled, see [`Self::texture_scale`]); `None` when it
+    /// failed to decode (the reason is in [`Self::pano_error`]).
+    pub pano_image: Option<Arc<ColorImage>>,
+    pub pano_error: Option<String>,
+}
+
+impl ViewFrame {
+    /// Decodes the panorama of `frame` and fits it under `max_texture_side` by an integer box filter
+    /// (panoramas above the GPU texture limit are downscaled, never rejected).
+    pub fn decode(frame: Frame, max_texture_side: usize) -> Self {
+        let (width, height) = frame.pano.size();
+        let (pano_image, pano_error) = match frame.pano.to_rgb8() {
+            Ok(rgb) => match rgb_to_texture(rgb.width, rgb.height, &rgb.data, max_texture_side) {
+                Some(image) => (Some(Arc::new(image)), None),
+                None => (None, Some(format!("panorama {}x{}: pixel buffer does not match", width, height))),
+            },
+            Err(err) => (None, Some(format!("panorama: {err}"))),
+        };
+        Self { frame, pano_size: [width, height], pano_image, pano_error }
+    }
+
+    /// Texture pixels per recorded panorama pixel (1 unless downscaled).
+    pub fn texture_scale(&self) -> f32 {
+        match &self.pano_image {
+            Some(image) if self.pano_size[0] > 0 => image.size[0] as f32 / self.pano_size[0] as f32,
+            _ => 1.0,
+        }
+    }
+
+    /// Approximate heap size, for the memory-bounded frame cache.
+    pub fn approx_bytes(&self) -> usize {
+        let image = self.pano_image.as_ref().map_or(0, |i| i.pixels.len() * 4);
+        let compressed = match &self.frame.pano {
+            recording::frames::Panorama::Compressed { data, .. } => data.len(),
+            recording::frames::Panorama::Raw(raw) => raw.data.len(),
+        };
+        let scan =
+            self.frame.scan.as_ref().map_or(0, |s| s.points.len() * size_of::<humanoidpano::LidarPoint>());
+        let bev = |m: &Option<BevMap>| m.as_ref().map_or(0, |m| m.cell_count() * 10);
+        image + compressed + scan + bev(&self.frame.bev_gt) + bev(&self.frame.bev_pred) + 4096
+    }
+}
+
+/// The integer downscale factor that fits `width x height` under `max_side` (at least 1).
+pub fn downscale_factor(width: u32, height: u32, max_side: usize) -> u32 {
+    let max_side = max_side.max(1) as u32;
+    width.max(height).div_ceil(max_side).max(1)
+}
+
+/// Packed RGB8 to an egui image, box-averaged by [`downscale_factor`]. `None` when `rgb` is not
+/// `width * height * 3` bytes.
+pub fn rgb_to_texture(width: u32, height: u32, rgb: &[u8], max_side: usize) -> Option<ColorImage> {
+    let (w, h) = (width as usize, height as usize);
+    if rgb.len() != w.checked_mul(h)?.checked_mul(3)? || w == 0 || h == 0 {
+        return None;
+    }
+    let factor = downscale_factor(width, height, max_side) as usize;
+    if factor == 1 {
+        return Some(ColorImage::from_rgb([w, h], rgb));
+    }
+    let (tw, th) = (w.div_ceil(factor), h.div_ceil(factor));
+    let mut pixels = Vec::with_capacity(tw * th);
+    let mut sums = vec![[0u32; 4]; tw];
+    for ty in 0..th {
+        sums.iter_mut().for_each(|s| *s = [0; 4]);
+        for y in ty * factor..((ty + 1) * factor).min(h) {
+            let row = &rgb[y * w * 3..(y + 1) * w * 3];
+            for (x, px) in row.chunks_exact(3).enumerate() {
+                let s = &mut sums[x / factor];
+                s[0] += px[0] as u32;
+                s[1] += px[1] as u32;
+                s[2] += px[2] as u32;
+                s[3] += 1;
+            }
+        }
+        pixels.extend(sums.iter().map(|s| {
+            let n = s[3].max(1);
+            Color32::from_rgb((s[0] / n) as u8, (s[1] / n) as u8, (s[2] / n) as u8)
+        }));
+    }
+    Some(ColorImage::new([tw, th], pixels))
+}
+
+/// The BEV confusion of one frame (observed ground-truth cells only), for the metrics view.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameScore {
+    pub index: usize,
+    pub stamp_ns: u64,
+    pub confusion: ConfusionMatrix,
+}
+
+impl FrameScore {
+    /// Scores `pred` against `gt`; an error names the mismatch (grid sizes, array lengths, class ids).
+    pub fn from_maps(index: usize, stamp_ns: u64, gt: &BevMap, pred: &BevMap) -> Result<Self, String> {
+        if (gt.rows, gt.cols) != (pred.rows, pred.cols) {
+            return Err(format!(
+                "prediction grid {}x{} differs from ground truth {}x{}",
+                pred.rows, pred.cols, gt.rows, gt.cols
+            ));
+        }
+        let n = gt.cell_count();
+        if gt.labels.len() != n || pred.labels.len() != n {
+            return Err(format!(
+                "label arrays hold {} / {} values for {n} cells",
+                gt.labels.len(),
+                pred.labels.len()
+            ));
+        }
+        let observed: Vec<bool> = (0..n).map(|k| gt.is_observed(k)).collect();
+        let mut confusion = ConfusionMatrix::default();
+        confusion.add_slices(&gt.labels, &pred.labels, Some(&observed)).map_err(|e| e.to_string())?;
+        Ok(Self { index, stamp_ns, confusion })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downscale_fits_the_limit() {
+        assert_eq!(downscale_factor(5760, 2880, 8192), 1);
+        assert_eq!(downscale_factor(11904, 5952, 8192), 2);
+        assert_eq!(downscale_factor(11904, 5952, 2048), 6);
+        assert_eq!(downscale_factor(1, 1, 0), 1);
+    }
+
+    #[test]
+    fn box_filter_averages_blocks() {
+        // 4x2 image, factor 2 -> 2x1: left block mean 10,20,30 / right block mean 100,0,50.
+        let mut rgb = Vec::new();
+        for _ in 0..2 {
+            rgb.extend_from_slice(&[0, 10, 20, 20, 30, 40, 100, 0, 50, 100, 0, 50]);
+        }
+        let image = rgb_to_texture(4, 2, &rgb, 2).unwrap();
+        assert_eq!(image.size, [2, 1]);
+        assert_eq!(image.pixels, [Color32::from_rgb(10, 20, 30), Color32::from_rgb(100, 0, 50)]);
+        assert!(rgb_to_texture(4, 2, &rgb[1..], 2).is_none());
+        assert!(rgb_to_texture(0, 0, &[], 2).is_none());
+    }
+
+    #[test]
+    fn frame_score_counts_observed_cells_and_rejects_mismatch() {
+        let gt =
+            BevMap { rows: 1, cols: 3, labels: vec![1, 2, 2], observed: vec![1, 1, 0], ..Default::default() };
+        let pred = BevMap { rows: 1, cols: 3, labels: vec![1, 1, 5], ..Default::default() };
+        let score = FrameScore::from_maps(0, 0, &gt, &pred).unwrap();
+        assert_eq!(score.confusion.total(), 2);
+        assert_eq!(score.confusion.count(1, 1), 1);
+        assert_eq!(score.confusion.count(2, 1), 1);
+        let other = BevMap { rows: 3, cols: 1, labels: vec![0; 3], ..Default::default() };
+        assert!(FrameScore::from_maps(0, 0, &gt, &other).is_err());
+        let bad = BevMap { rows: 1, cols: 3, labels: vec![1, 200, 2], ..Default::default() };
+        assert!(FrameScore::from_maps(0, 0, &gt, &bad).is_err());
+    }
+}
