@@ -64,13 +64,13 @@ impl ProjectionOptions {
         if !(min_range_m.is_finite() && min_range_m >= 0.0) {
             return bad("min_range_m", min_range_m, "must be finite and >= 0");
         }
-        if !(max_range_m > min_range_m) {
+        if max_range_m.is_nan() || max_range_m <= min_range_m {
             return bad("max_range_m", max_range_m, "must exceed min_range_m");
         }
-        if !(min_latitude_rad <= max_latitude_rad) {
+        if min_latitude_rad.is_nan() || max_latitude_rad.is_nan() || min_latitude_rad > max_latitude_rad {
             return bad("min_latitude_rad", min_latitude_rad, "must not exceed max_latitude_rad");
         }
-        if !(max_abs_azimuth_rad > 0.0) {
+        if max_abs_azimuth_rad.is_nan() || max_abs_azimuth_rad <= 0.0 {
             return bad("max_abs_azimuth_rad", max_abs_azimuth_rad, "must be > 0");
         }
         Ok(())
