@@ -1,12 +1,178 @@
-//! `hpano synth`: record a synthetic humanoid walk (issue 4).
+//! `hpano synth`: record a synthetic humanoid walk (panorama, Mid-360, /tf, BEV ground truth) to MCAP.
+//! Parses and checks options, shows progress; the world lives in `humanoidpano::synth`, the file in `recording`.
+
+use anyhow::{Context as _, bail};
+use glam::DVec3;
+use humanoidpano::Isometry3;
+use humanoidpano::synth::{BevSpec, MAX_DURATION_S, SynthConfig, World};
+use recording::synth::{MAX_PANO_WIDTH, RecordOptions, record};
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
     /// Output MCAP file.
     #[arg(long)]
     pub out: std::path::PathBuf,
+    /// Fixes the scene, the walk and the sensor mounting.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Length of the recording, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Panorama width in pixels (height is half); even.
+    #[arg(long, default_value_t = 1024)]
+    pub pano_width: u32,
+    /// BEV grid cells per side.
+    #[arg(long, default_value_t = 200)]
+    pub bev_cells: u32,
+    /// BEV cell size, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub bev_res: f64,
+    /// Record a wrong extrinsic: "yaw,pitch,roll deg; x,y,z m" (the error applied to pano_from_lidar;
+    /// the units and the translation part are optional). The truth goes to the `hpano.truth` metadata.
+    #[arg(long, allow_hyphen_values = true)]
+    pub miscalibrate: Option<String>,
+    /// Amplitude of the joint-induced camera drift relative to the LiDAR, degrees (0: off); the true
+    /// extrinsic of every frame is then written on /synth/truth/tf.
+    #[arg(long, default_value_t = 0.0)]
+    pub drift_deg: f64,
+    /// JPEG quality of the panorama, 1..=100.
+    #[arg(long, default_value_t = 85)]
+    pub jpeg_quality: u8,
+}
+
+/// Parses "yaw,pitch,roll deg; x,y,z m" into the error transform (angles in degrees, offsets in metres).
+pub fn parse_miscalibration(text: &str) -> anyhow::Result<Isometry3> {
+    let parts: Vec<&str> = text.split(';').collect();
+    if parts.is_empty() || parts.len() > 2 {
+        bail!("--miscalibrate {text:?}: expected \"yaw,pitch,roll deg; x,y,z m\"");
+    }
+    let triple = |part: &str, unit: &str, what: &str| -> anyhow::Result<[f64; 3]> {
+        let trimmed = part.trim();
+        let body = trimmed.strip_suffix(unit).unwrap_or(trimmed).trim();
+        let values: Vec<&str> = body.split(',').map(str::trim).collect();
+        if values.len() != 3 {
+            bail!("--miscalibrate {text:?}: {what} needs 3 comma-separated numbers, got {:?}", body);
+        }
+        let mut out = [0.0; 3];
+        for (slot, v) in out.iter_mut().zip(&values) {
+            *slot = v.parse::<f64>().with_context(|| format!("--miscalibrate {text:?}: {what}: {v:?} is not a number"))?;
+            if !slot.is_finite() {
+                bail!("--miscalibrate {text:?}: {what}: {v:?} is not finite");
+            }
+        }
+        Ok(out)
+    };
+    let [yaw, pitch, roll] = triple(parts[0], "deg", "yaw,pitch,roll (degrees)")?;
+    if [yaw, pitch, roll].iter().any(|a| a.abs() > 180.0) {
+        bail!("--miscalibrate {text:?}: angles must be within +-180 deg");
+    }
+    let [x, y, z] = match parts.get(1) {
+        Some(p) => triple(p, "m", "x,y,z (metres)")?,
+        None => [0.0; 3],
+    };
+    if [x, y, z].iter().any(|v| v.abs() > 10.0) {
+        bail!("--miscalibrate {text:?}: offsets must be within +-10 m");
+    }
+    Ok(Isometry3::from_yaw_pitch_roll(yaw.to_radians(), pitch.to_radians(), roll.to_radians(), DVec3::new(x, y, z)))
+}
+
+fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
+    if !(args.seconds > 0.0 && args.seconds <= MAX_DURATION_S) {
+        bail!("--seconds {}: must be > 0 and at most {MAX_DURATION_S}", args.seconds);
+    }
+    if args.pano_width < 16 || args.pano_width > MAX_PANO_WIDTH || args.pano_width % 2 != 0 {
+        bail!("--pano-width {}: must be even and within 16..={MAX_PANO_WIDTH}", args.pano_width);
+    }
+    if args.bev_cells == 0 || args.bev_cells > 4096 {
+        bail!("--bev-cells {}: must be within 1..=4096", args.bev_cells);
+    }
+    if !(args.bev_res >= 0.001 && args.bev_res <= 1.0) {
+        bail!("--bev-res {}: must be within 0.001..=1 m", args.bev_res);
+    }
+    if !(args.drift_deg >= 0.0 && args.drift_deg <= 20.0) {
+        bail!("--drift-deg {}: must be within 0..=20", args.drift_deg);
+    }
+    if !(1..=100).contains(&args.jpeg_quality) {
+        bail!("--jpeg-quality {}: must be within 1..=100", args.jpeg_quality);
+    }
+    let miscalibration = args.miscalibrate.as_deref().map(parse_miscalibration).transpose()?;
+    let config = SynthConfig {
+        seed: args.seed,
+        duration_s: args.seconds,
+        drift_deg: args.drift_deg,
+        bev: BevSpec { rows: args.bev_cells, cols: args.bev_cells, resolution_m: args.bev_res, ..BevSpec::default() },
+        ..SynthConfig::default()
+    };
+    let options =
+        RecordOptions { pano_width: args.pano_width, jpeg_quality: args.jpeg_quality, miscalibration, ..RecordOptions::default() };
+    Ok((config, options))
 }
 
 pub fn run(args: SynthArgs) -> anyhow::Result<()> {
-    anyhow::bail!("hpano synth is being written (issue 4): {}", args.out.display())
+    let (config, options) = check(&args)?;
+    let world = World::new(config).context("building the synthetic world")?;
+    let frames = world.frame_count();
+    let bar = crate::progress::bar(frames as u64, "synth");
+    let path = record(&world, &args.out, &options, &mut |_| bar.inc(1))
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    bar.finish_and_clear();
+    let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "{}: {frames} frames ({:.1} s, {:?} scene of {} rooms, walk {:.1} m), {:.1} MB",
+        path.display(),
+        args.seconds,
+        world.scene.kind,
+        world.scene.rooms.len(),
+        world.walk.speed_mps * args.seconds,
+        size as f64 / 1e6
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn miscalibration_parses_with_and_without_units() {
+        let a = parse_miscalibration("2,-1,0.5 deg; 0.02,0,-0.01 m").unwrap();
+        let (y, p, r) = a.yaw_pitch_roll();
+        assert!((y.to_degrees() - 2.0).abs() < 1e-9 && (p.to_degrees() + 1.0).abs() < 1e-9 && (r.to_degrees() - 0.5).abs() < 1e-9);
+        assert!((a.translation - DVec3::new(0.02, 0.0, -0.01)).length() < 1e-12);
+        let b = parse_miscalibration("1, 2, 3").unwrap();
+        assert_eq!(b.translation, DVec3::ZERO);
+        for bad in ["", "1,2", "1,2,3,4", "a,b,c", "1,2,3; 1,2", "1,2,3; 1,2,3; 4,5,6", "500,0,0", "1,2,3; 20,0,0", "nan,0,0"] {
+            assert!(parse_miscalibration(bad).is_err(), "{bad:?} accepted");
+        }
+    }
+
+    #[test]
+    fn bad_options_are_rejected_with_the_option_name() {
+        let base = || SynthArgs {
+            out: "x.mcap".into(),
+            seed: 0,
+            seconds: 1.0,
+            pano_width: 256,
+            bev_cells: 50,
+            bev_res: 0.1,
+            miscalibrate: None,
+            drift_deg: 0.0,
+            jpeg_quality: 85,
+        };
+        assert!(check(&base()).is_ok());
+        let cases: [(&str, Box<dyn Fn(&mut SynthArgs)>); 6] = [
+            ("--seconds", Box::new(|a| a.seconds = 0.0)),
+            ("--seconds", Box::new(|a| a.seconds = -3.0)),
+            ("--pano-width", Box::new(|a| a.pano_width = 100_000)),
+            ("--pano-width", Box::new(|a| a.pano_width = 257)),
+            ("--bev-cells", Box::new(|a| a.bev_cells = 0)),
+            ("--miscalibrate", Box::new(|a| a.miscalibrate = Some("1,2".into()))),
+        ];
+        for (name, edit) in cases {
+            let mut args = base();
+            edit(&mut args);
+            let err = check(&args).unwrap_err().to_string();
+            assert!(err.contains(name), "{err}");
+        }
+    }
 }

@@ -1,0 +1,426 @@
+//! The synthetic world and `hpano synth` recordings: determinism, miscalibration, sensor physics, BEV
+//! truth and panorama/LiDAR consistency, checked on short recordings made by the committed code.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{Context as _, Result, ensure};
+use glam::DVec3;
+use humanoidpano::Isometry3;
+use humanoidpano::synth::raycast::Ray;
+use humanoidpano::synth::{BevSpec, SynthConfig, World};
+use recording::msgs::decode::{Decoded, decode_message};
+use recording::msgs::types::{BevMap, PointCloud2, TfMessage};
+use recording::synth::{self as rec, RecordOptions};
+
+const SEED: u64 = 11;
+
+fn world(seed: u64, seconds: f64, drift_deg: f64) -> World {
+    let config = SynthConfig {
+        seed,
+        duration_s: seconds,
+        drift_deg,
+        bev: BevSpec { rows: 80, cols: 80, resolution_m: 0.05, ..BevSpec::default() },
+        ..SynthConfig::default()
+    };
+    World::new(config).unwrap()
+}
+
+fn options(miscalibration: Option<Isometry3>) -> RecordOptions {
+    RecordOptions { pano_width: 256, miscalibration, ..RecordOptions::default() }
+}
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    world: World,
+    clean: PathBuf,
+    miscalibrated: PathBuf,
+    error: Isometry3,
+}
+
+/// One clean and one miscalibrated 1 s recording of the same world, made once per test binary.
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let world = world(SEED, 1.0, 0.0);
+        let error = Isometry3::from_yaw_pitch_roll(3f64.to_radians(), -2f64.to_radians(), 1f64.to_radians(), DVec3::new(0.03, 0.0, -0.02));
+        let clean = rec::record(&world, &dir.path().join("clean.mcap"), &options(None), &mut |_| {}).unwrap();
+        let miscalibrated =
+            rec::record(&world, &dir.path().join("mis.mcap"), &options(Some(error)), &mut |_| {}).unwrap();
+        Fixture { _dir: dir, world, clean, miscalibrated, error }
+    })
+}
+
+/// Every message of a recording: (topic, log time, decoded-with-owned-bytes).
+struct Message {
+    topic: String,
+    log_time_ns: u64,
+    schema: String,
+    data: Vec<u8>,
+}
+
+fn messages(path: &Path) -> Result<(Vec<Message>, BTreeMap<String, BTreeMap<String, String>>)> {
+    let bytes = std::fs::read(path)?;
+    let mut out = Vec::new();
+    for message in mcap::MessageStream::new(&bytes)? {
+        let message = message?;
+        let schema = message.channel.schema.as_ref().context("schema")?;
+        out.push(Message {
+            topic: message.channel.topic.clone(),
+            log_time_ns: message.log_time,
+            schema: schema.name.clone(),
+            data: message.data.into_owned(),
+        });
+    }
+    let summary = mcap::Summary::read(&bytes)?.context("summary")?;
+    let mut metadata = BTreeMap::new();
+    for index in &summary.metadata_indexes {
+        let record = mcap::read::metadata(&bytes, index)?;
+        metadata.insert(record.name.clone(), record.metadata.clone());
+    }
+    Ok((out, metadata))
+}
+
+fn decode(m: &Message) -> Result<Decoded<'_>> {
+    Ok(decode_message(&m.schema, "ros2msg", &[], "cdr", &m.data)?)
+}
+
+fn on<'a>(all: &'a [Message], topic: &str) -> Vec<&'a Message> {
+    all.iter().filter(|m| m.topic == topic).collect()
+}
+
+fn tf_static(all: &[Message]) -> Result<(Isometry3, Isometry3)> {
+    let m = on(all, rec::TF_STATIC_TOPIC);
+    ensure!(m.len() == 1, "one /tf_static message, got {}", m.len());
+    let Decoded::Tf(TfMessage { transforms }) = decode(m[0])? else { anyhow::bail!("not a TFMessage") };
+    let find = |child: &str| {
+        transforms
+            .iter()
+            .find(|t| t.header.frame_id == "base_link" && t.child_frame_id == child)
+            .map(|t| t.parent_from_child)
+            .context(child.to_owned())
+    };
+    Ok((find("pano")?, find("livox_frame")?))
+}
+
+fn clouds(all: &[Message]) -> Result<Vec<humanoidpano::LidarScan>> {
+    on(all, rec::LIDAR_TOPIC)
+        .into_iter()
+        .map(|m| match decode(m)? {
+            Decoded::PointCloud2(cloud) => {
+                let cloud: PointCloud2<'_> = cloud;
+                ensure!(cloud.point_step == 26 && cloud.height == 1);
+                Ok(recording::pointcloud::scan_from_cloud(&cloud)?)
+            }
+            _ => anyhow::bail!("not a PointCloud2"),
+        })
+        .collect()
+}
+
+fn angle_deg(a: &Isometry3, b: &Isometry3) -> f64 {
+    a.distance_to(b).0.to_degrees()
+}
+
+#[test]
+fn same_seed_gives_byte_identical_recordings() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let w = world(5, 0.3, 0.0);
+    let a = std::fs::read(rec::record(&w, &dir.path().join("a.mcap"), &options(None), &mut |_| {})?)?;
+    let w2 = world(5, 0.3, 0.0);
+    let b = std::fs::read(rec::record(&w2, &dir.path().join("b.mcap"), &options(None), &mut |_| {})?)?;
+    ensure!(a == b, "two runs with seed 5 differ");
+    let other = world(6, 0.3, 0.0);
+    let c = std::fs::read(rec::record(&other, &dir.path().join("c.mcap"), &options(None), &mut |_| {})?)?;
+    ensure!(a != c, "seeds 5 and 6 give the same file");
+    Ok(())
+}
+
+#[test]
+fn every_topic_decodes_at_its_rate() -> Result<()> {
+    let f = fixture();
+    let (all, metadata) = messages(&f.clean)?;
+    for m in &all {
+        let decoded = decode(m).with_context(|| m.topic.clone())?;
+        ensure!(!matches!(decoded, Decoded::Generic(_)), "{} decodes only generically", m.topic);
+    }
+    ensure!(on(&all, rec::PANO_TOPIC).len() == 10 && on(&all, rec::LIDAR_TOPIC).len() == 10);
+    ensure!(on(&all, rec::BEV_GT_TOPIC).len() == 10);
+    // /tf at 100 Hz through the end of the last LiDAR frame.
+    ensure!(on(&all, rec::TF_TOPIC).len() == 101, "{} /tf messages", on(&all, rec::TF_TOPIC).len());
+    ensure!(on(&all, rec::TRUTH_TF_TOPIC).is_empty(), "no drift truth without --drift-deg");
+    ensure!(all.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns), "log times ascend");
+    ensure!(all[0].log_time_ns == humanoidpano::synth::EPOCH_NS);
+    let truth = &metadata[rec::TRUTH_METADATA];
+    ensure!(truth["miscalibrated"] == "false");
+    ensure!(metadata.contains_key(rec::SYNTH_METADATA));
+    Ok(())
+}
+
+#[test]
+fn miscalibration_changes_only_the_recorded_extrinsic() -> Result<()> {
+    let f = fixture();
+    let (clean, clean_meta) = messages(&f.clean)?;
+    let (mis, mis_meta) = messages(&f.miscalibrated)?;
+    ensure!(clean.len() == mis.len());
+    for (a, b) in clean.iter().zip(&mis) {
+        ensure!(a.topic == b.topic && a.log_time_ns == b.log_time_ns);
+        if a.topic != rec::TF_STATIC_TOPIC {
+            ensure!(a.data == b.data, "{} differs", a.topic);
+        }
+    }
+    let true_pano_from_lidar = rec::isometry_from_json(&clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"])?;
+    ensure!(clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"] == mis_meta[rec::TRUTH_METADATA]["pano_from_lidar"]);
+    ensure!(mis_meta[rec::TRUTH_METADATA]["miscalibrated"] == "true");
+    // Clean: /tf_static gives the truth. Miscalibrated: the error times the truth; the camera mount is unchanged.
+    let (base_from_pano, base_from_lidar) = tf_static(&clean)?;
+    let recorded = base_from_pano.inverse() * base_from_lidar;
+    ensure!(angle_deg(&recorded, &true_pano_from_lidar) < 1e-6);
+    ensure!(angle_deg(&true_pano_from_lidar, &f.world.pano_from_lidar(f.world.frame_stamp_ns(0))) < 1e-6);
+    let (mis_base_from_pano, mis_base_from_lidar) = tf_static(&mis)?;
+    ensure!(angle_deg(&mis_base_from_pano, &base_from_pano) < 1e-9);
+    let mis_recorded = mis_base_from_pano.inverse() * mis_base_from_lidar;
+    let expected = f.error * true_pano_from_lidar;
+    let (angle, distance) = mis_recorded.distance_to(&expected);
+    ensure!(angle < 1e-9 && distance < 1e-9, "recorded {mis_recorded:?} expected {expected:?}");
+    ensure!(angle_deg(&mis_recorded, &true_pano_from_lidar) > 3.0);
+    Ok(())
+}
+
+/// Ranges from the true sensor pose at each point's own timestamp.
+#[test]
+fn lidar_points_lie_on_scene_surfaces_within_the_noise() -> Result<()> {
+    let f = fixture();
+    let (all, _) = messages(&f.clean)?;
+    let scans = clouds(&all)?;
+    let boxes: Vec<_> = f.world.scene.boxes.iter().map(|b| b.aabb).collect();
+    for (k, scan) in scans.iter().enumerate().take(3) {
+        ensure!(scan.stamp_ns == f.world.frame_stamp_ns(k));
+        let n = scan.points.len();
+        ensure!((19_000..=20_000).contains(&n), "scan {k}: {n} points");
+        let (mut residuals, mut on_surface, mut on_surface_unskewed) = (Vec::new(), Vec::new(), Vec::new());
+        let scan_pose = f.world.odom_from_lidar(scan.stamp_ns);
+        for p in &scan.points {
+            ensure!((0..100_000_000).contains(&p.time_offset_ns), "time offset {}", p.time_offset_ns);
+            let d = p.position;
+            let elevation = d.z.atan2(d.truncate().length()).to_degrees();
+            ensure!((-7.001..=52.001).contains(&elevation), "elevation {elevation}");
+            let t = scan.stamp_ns + p.time_offset_ns as u64;
+            let pose = f.world.odom_from_lidar(t);
+            let world_point = pose.transform_point(d.as_dvec3()).as_vec3();
+            on_surface.push(boxes.iter().map(|b| b.distance_to_surface(world_point)).fold(f32::INFINITY, f32::min));
+            let unskewed = scan_pose.transform_point(d.as_dvec3()).as_vec3();
+            on_surface_unskewed.push(boxes.iter().map(|b| b.distance_to_surface(unskewed)).fold(f32::INFINITY, f32::min));
+            let ray = Ray::new(pose.translation.as_vec3(), pose.transform_vector(d.as_dvec3()).as_vec3());
+            let hit = f.world.scene.cast(&ray, 1e-4, 50.0).context("point without a surface")?;
+            residuals.push((d.length() - hit.hit.distance_m) as f64);
+        }
+        let mean = residuals.iter().sum::<f64>() / n as f64;
+        let sigma = (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        ensure!(mean.abs() < 0.002 && (0.017..0.023).contains(&sigma), "range error mean {mean} sigma {sigma}");
+        let within = |v: &[f32], limit: f32| v.iter().filter(|&&d| d < limit).count() as f64 / n as f64;
+        ensure!(within(&on_surface, 0.08) > 0.999, "{} within 4 sigma of a surface", within(&on_surface, 0.08));
+        // Ignoring the per-point times (motion distortion) puts points visibly off the surfaces.
+        let (good, skewed) = (within(&on_surface, 0.04), within(&on_surface_unskewed, 0.04));
+        if k > 0 {
+            ensure!(skewed < good - 0.05, "motion distortion invisible: {skewed} vs {good}");
+        }
+    }
+    Ok(())
+}
+
+/// Every observed cell's reference point (centre x, y at the cell's height, Eq. 2's P) seen from the camera
+/// lies on a surface of the cell's class.
+#[test]
+fn bev_labels_are_the_surface_hit_at_each_reference_point() -> Result<()> {
+    let f = fixture();
+    let (all, _) = messages(&f.clean)?;
+    let maps: Vec<BevMap> = on(&all, rec::BEV_GT_TOPIC)
+        .into_iter()
+        .map(|m| match decode(m) {
+            Ok(Decoded::BevMap(map)) => Ok(map),
+            _ => anyhow::bail!("not a BevMap"),
+        })
+        .collect::<Result<_>>()?;
+    let spec = f.world.config.bev;
+    let (mut observed, mut matched, mut classes) = (0usize, 0usize, std::collections::BTreeSet::new());
+    for (k, map) in maps.iter().enumerate().step_by(3) {
+        ensure!(map.rows == 80 && map.cols == 80 && (map.resolution_m - 0.05).abs() < 1e-6);
+        let stamp = f.world.frame_stamp_ns(k);
+        let odom_from_pano = f.world.odom_from_pano(stamp);
+        let odom_from_bev = map.parent_from_bev.context("BEV pose")?;
+        ensure!(odom_from_bev.translation.distance(odom_from_pano.translation) < 1e-9);
+        let camera = odom_from_pano.translation;
+        for row in 0..map.rows {
+            for col in 0..map.cols {
+                let i = map.index(row, col).context("index")?;
+                if !map.is_observed(i) {
+                    ensure!(map.labels[i] == 0 && map.heights[i].is_nan());
+                    continue;
+                }
+                observed += 1;
+                let (x, y) = spec.cell_centre(row, col);
+                let reference = odom_from_bev.transform_point(DVec3::new(x, y, map.heights[i] as f64));
+                let towards = reference - camera;
+                let ray = Ray::new(camera.as_vec3(), towards.as_vec3());
+                let hit = f.world.scene.cast(&ray, 1e-4, 50.0).context("reference ray escapes")?;
+                classes.insert(map.labels[i]);
+                if hit.material.class_id == map.labels[i] {
+                    matched += 1;
+                }
+            }
+        }
+    }
+    let share = matched as f64 / observed as f64;
+    eprintln!("BEV: {observed} observed cells, {share:.4} match the surface at their reference point, classes {classes:?}");
+    ensure!(observed > 4000, "{observed} observed cells");
+    // The rest straddle an object's edge: their top-most point is not at the cell centre, so the ray to the
+    // centre passes the object (0.5 % at 5 cm cells).
+    ensure!(share > 0.99, "{share}");
+    ensure!(classes.len() >= 3 && classes.contains(&2), "{classes:?}");
+    Ok(())
+}
+
+/// Share of LiDAR points whose projection (with the recorded extrinsic, motion-compensated by /tf truth)
+/// lands on a panorama pixel of the class of the point's surface.
+fn projection_agreement(path: &Path, world: &World) -> Result<f64> {
+    let (all, _) = messages(path)?;
+    let scans = clouds(&all)?;
+    let (base_from_pano, base_from_lidar) = tf_static(&all)?;
+    let (mut agree, mut total) = (0usize, 0usize);
+    for (k, scan) in scans.iter().enumerate().step_by(3) {
+        let stamp = world.frame_stamp_ns(k);
+        let pano = world.render_panorama(k, 512);
+        let pano_from_odom = (world.odom_from_base(stamp) * base_from_pano).inverse();
+        for p in &scan.points {
+            let t = scan.stamp_ns + p.time_offset_ns as u64;
+            let truth_pose = world.odom_from_lidar(t);
+            let ray = Ray::new(truth_pose.translation.as_vec3(), truth_pose.transform_vector(p.position.as_dvec3()).as_vec3());
+            let Some(surface) = world.scene.cast(&ray, 1e-4, 50.0) else { continue };
+            let point_in_pano = pano_from_odom * world.odom_from_base(t) * base_from_lidar * p.position.as_dvec3();
+            let (u, v) = pano.equirect.direction_to_pixel(point_in_pano);
+            let Some((col, row)) = pano.equirect.pixel_of(u, v) else { continue };
+            total += 1;
+            if pano.class_at(col, row) == Some(surface.material.class_id) {
+                agree += 1;
+            }
+        }
+    }
+    Ok(agree as f64 / total.max(1) as f64)
+}
+
+#[test]
+fn panorama_shows_the_class_of_projected_lidar_points() -> Result<()> {
+    let f = fixture();
+    let clean = projection_agreement(&f.clean, &f.world)?;
+    let miscalibrated = projection_agreement(&f.miscalibrated, &f.world)?;
+    eprintln!("projection agreement: clean {clean:.4}, miscalibrated {miscalibrated:.4}");
+    ensure!(clean > 0.95, "clean {clean}");
+    ensure!(miscalibrated < clean - 0.02, "miscalibration not visible: {miscalibrated} vs {clean}");
+    Ok(())
+}
+
+#[test]
+fn panorama_is_not_blank() -> Result<()> {
+    let f = fixture();
+    let (all, _) = messages(&f.clean)?;
+    let m = on(&all, rec::PANO_TOPIC)[0];
+    let Decoded::CompressedImage(image) = decode(m)? else { anyhow::bail!("not a CompressedImage") };
+    ensure!(image.format == "jpeg");
+    let rgb = image::load_from_memory(image.data)?.to_rgb8();
+    ensure!(rgb.width() == 256 && rgb.height() == 128);
+    let lum: Vec<f64> = rgb.pixels().map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64).collect();
+    let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+    let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
+    ensure!((40.0..220.0).contains(&mean) && var > 200.0, "mean {mean} variance {var}");
+    let pano = f.world.render_panorama(0, 256);
+    let mut counts = [0usize; 21];
+    for &c in &pano.class_ids {
+        counts[c as usize] += 1;
+    }
+    let visible = counts.iter().filter(|&&n| n * 100 >= pano.class_ids.len()).count();
+    ensure!(visible >= 5 && counts[0] == 0, "classes {counts:?}");
+    Ok(())
+}
+
+#[test]
+fn the_walk_looks_like_a_humanoid() -> Result<()> {
+    let w = world(SEED, 6.0, 0.0);
+    let (mut lo, mut hi, mut tilt) = (f64::MAX, f64::MIN, 0.0f64);
+    let step = 10_000_000;
+    for k in 0..600u64 {
+        let pano = w.odom_from_pano(humanoidpano::synth::EPOCH_NS + k * step);
+        lo = lo.min(pano.translation.z);
+        hi = hi.max(pano.translation.z);
+        let (_, pitch, roll) = pano.yaw_pitch_roll();
+        tilt = tilt.max(pitch.abs().max(roll.abs()).to_degrees());
+    }
+    ensure!(lo > 1.42 && hi < 1.58 && hi - lo > 0.02, "head height {lo}..{hi}");
+    ensure!(tilt > 1.0 && tilt < 8.0, "sway {tilt} deg");
+    let a = w.odom_from_base(humanoidpano::synth::EPOCH_NS).translation;
+    let b = w.odom_from_base(humanoidpano::synth::EPOCH_NS + 5_000_000_000).translation;
+    let mut path = 0.0;
+    for k in 0..500u64 {
+        let p = w.odom_from_base(humanoidpano::synth::EPOCH_NS + k * step).translation.truncate();
+        let q = w.odom_from_base(humanoidpano::synth::EPOCH_NS + (k + 1) * step).translation.truncate();
+        path += p.distance(q);
+    }
+    ensure!((4.3..6.0).contains(&path), "walked {path} m in 5 s");
+    ensure!(a.truncate().distance(b.truncate()) > 1.0);
+    Ok(())
+}
+
+#[test]
+fn drift_is_recorded_per_frame() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let w = world(SEED, 2.0, 2.0);
+    let path = rec::record(&w, &dir.path().join("drift.mcap"), &options(None), &mut |_| {})?;
+    let (all, metadata) = messages(&path)?;
+    let truth: Vec<Isometry3> = on(&all, rec::TRUTH_TF_TOPIC)
+        .into_iter()
+        .map(|m| match decode(m) {
+            Ok(Decoded::Tf(tf)) if tf.transforms.len() == 1 && tf.transforms[0].header.frame_id == "pano" => {
+                Ok(tf.transforms[0].parent_from_child)
+            }
+            _ => anyhow::bail!("bad truth message"),
+        })
+        .collect::<Result<_>>()?;
+    ensure!(truth.len() == 20);
+    let (base_from_pano, base_from_lidar) = tf_static(&all)?;
+    let first = base_from_pano.inverse() * base_from_lidar;
+    ensure!(angle_deg(&truth[0], &first) < 1e-6, "/tf_static holds the first frame's extrinsic");
+    let largest = truth.iter().map(|t| angle_deg(t, &first)).fold(0.0, f64::max);
+    ensure!(largest > 0.2 && largest < 3.5, "drift {largest} deg");
+    ensure!(metadata[rec::TRUTH_METADATA]["drift_topic"] == rec::TRUTH_TF_TOPIC);
+    Ok(())
+}
+
+/// The committed sample walks: every message decodes, the panorama is large and not blank.
+#[test]
+fn sample_logs_decode_completely() -> Result<()> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sample_logs");
+    let mut total_bytes = 0u64;
+    for name in ["walk_clean.mcap", "walk_miscalibrated.mcap"] {
+        let path = dir.join(name);
+        total_bytes += std::fs::metadata(&path).with_context(|| path.display().to_string())?.len();
+        let (all, metadata) = messages(&path)?;
+        for m in &all {
+            let decoded = decode(m).with_context(|| format!("{name} {}", m.topic))?;
+            ensure!(!matches!(decoded, Decoded::Generic(_)), "{name}: {} decodes only generically", m.topic);
+        }
+        let images = on(&all, rec::PANO_TOPIC);
+        ensure!(images.len() >= 100, "{name}: {} panoramas (10 s at 10 Hz expected)", images.len());
+        let Decoded::CompressedImage(image) = decode(images[images.len() / 2])? else { anyhow::bail!("image") };
+        let rgb = image::load_from_memory(image.data)?.to_rgb8();
+        ensure!(rgb.width() >= 1024 && rgb.height() * 2 == rgb.width());
+        let lum: Vec<f64> = rgb.pixels().map(|p| p[1] as f64).collect();
+        let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+        let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
+        ensure!(var > 200.0, "{name}: blank panorama (variance {var})");
+        ensure!(metadata[rec::TRUTH_METADATA].contains_key("pano_from_lidar"));
+        ensure!(on(&all, rec::BEV_GT_TOPIC).len() == images.len() && on(&all, rec::LIDAR_TOPIC).len() == images.len());
+    }
+    ensure!(total_bytes < 25_000_000, "sample walks take {total_bytes} bytes");
+    Ok(())
+}
