@@ -1,9 +1,12 @@
 //! `hpano`: the command line (and, later, the window) over the hpano libraries.
 //! Each subcommand lives in its own module; this file only parses arguments and dispatches.
 
+mod eval;
 mod info;
+mod infer;
 mod progress;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -20,6 +23,12 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a synthetic humanoid recording (panorama + Mid-360 + BEV ground truth).
     Synth(synth::SynthArgs),
+    /// Train the HumanoidPano model on recordings with BEV ground truth.
+    Train(train::TrainArgs),
+    /// Run a trained model on a recording; writes a copy with BEV predictions and SDA traces.
+    Infer(infer::InferArgs),
+    /// Score a trained model (or a trivial baseline) on recordings with ground truth.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -27,6 +36,9 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Info(args) => info::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Infer(args) => infer::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,272 @@
+//! `hpano train`: AdamW on recorded frames (masked cross-entropy, the paper's AUG when asked), checkpoints
+//! and resume; also the frame -> model-sample conversion that `infer` and `eval` share.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, Result, bail};
+use humanoidpano::Isometry3;
+use humanoidpano::augment::{AugmentConfig, AugmentParams, TrainingSample, augment};
+use humanoidpano::bev::BevLabels;
+use humanoidpano::equirect::Equirect;
+use humanoidpano::image::{DepthImage, RgbImage};
+use humanoidpano::model::candle_core::{Device, Tensor};
+use humanoidpano::model::input::{GridSpec, PreparedFrame, prepare_frame, resample_labels, resize_rgb};
+use humanoidpano::model::train::{Example, Trainer, TrainerParams};
+use humanoidpano::model::weights::{Weights, load_into_varmap, save_varmap};
+use humanoidpano::model::{ModelConfig, SamplerPadding};
+use humanoidpano::projection::{ProjectionOptions, Projector};
+use rand::seq::SliceRandom as _;
+use rand::{Rng as _, SeedableRng as _};
+use rand_chacha::ChaCha8Rng;
+use recording::file::Recording;
+use recording::frames::{Frame, FrameIndex, Topics, load_frame, load_transforms};
+use recording::msgs::BevMap;
+
+use crate::progress;
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Training recordings (hpano synth output or real logs with /humanoidpano/bev/gt).
+    #[arg(long, num_args = 1.., required = true)]
+    pub data: Vec<PathBuf>,
+    /// Model preset (tiny, mit_b0, mit_b2) or a JSON ModelConfig file.
+    #[arg(long, default_value = "tiny")]
+    pub config: String,
+    /// Output weights (safetensors); rewritten after every epoch (the checkpoint).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The paper's AUG: random flip, yaw rotation and mixing of panorama, depth and BEV target.
+    #[arg(long)]
+    pub aug: bool,
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 2)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 2e-3)]
+    pub lr: f64,
+    /// Seed of the data order and of the augmentation draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Continue from a checkpoint written by this command (its config wins; optimizer moments restart).
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+    /// Use every N-th frame (consecutive 10 Hz frames are nearly identical).
+    #[arg(long, default_value_t = 1)]
+    pub frame_stride: usize,
+    /// Ablation: switch off SDA (learned offsets and weights) — the base row of Table 4.
+    #[arg(long)]
+    pub no_sda: bool,
+    /// Ablation: switch off SGC (spherical offsets).
+    #[arg(long)]
+    pub no_sgc: bool,
+    /// 360BEV's zero padding instead of the column wrap.
+    #[arg(long)]
+    pub zero_padding: bool,
+}
+
+/// Depth panorama size used for P (the network's D input is downsampled from it).
+pub(crate) fn depth_size(cfg: &ModelConfig) -> (u32, u32) {
+    ((cfg.image_width * 2).min(2048) as u32, (cfg.image_height * 2).min(1024) as u32)
+}
+
+/// A model config from a preset name or a JSON file.
+pub(crate) fn config_from_arg(arg: &str) -> Result<ModelConfig> {
+    if let Some(cfg) = ModelConfig::preset(arg) {
+        return Ok(cfg);
+    }
+    let text =
+        std::fs::read_to_string(arg).with_context(|| format!("config {arg}: not a preset or a file"))?;
+    let cfg: ModelConfig = serde_json::from_str(&text).with_context(|| format!("config {arg}"))?;
+    cfg.validate().map_err(|e| anyhow::anyhow!("config {arg}: {e}"))?;
+    Ok(cfg)
+}
+
+/// The frame's panorama at the model size and its LiDAR depth (empty without scan or extrinsic).
+pub(crate) fn frame_inputs(
+    frame: &Frame,
+    cfg: &ModelConfig,
+) -> Result<(humanoidpano::image::ImageF32, DepthImage)> {
+    let rgb = frame.pano.to_rgb8().context("decoding the panorama")?;
+    let rgb = RgbImage::from_raw(rgb.width, rgb.height, rgb.data)?;
+    let pano = resize_rgb(&rgb, cfg.image_width, cfg.image_height)?;
+    let (dw, dh) = depth_size(cfg);
+    let depth = match (&frame.scan, &frame.pano_from_lidar) {
+        (Some(scan), Some(pano_from_lidar)) => {
+            Projector::new(Equirect::new(dw, dh), *pano_from_lidar, ProjectionOptions::default())?
+                .depth_image(&scan.points)?
+        }
+        _ => DepthImage::new(dw, dh)?,
+    };
+    Ok((pano, depth))
+}
+
+/// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
+pub(crate) fn frame_labels(map: &BevMap, cfg: &ModelConfig) -> Result<BevLabels> {
+    let source = GridSpec {
+        rows: map.rows as usize,
+        cols: map.cols as usize,
+        resolution_m: map.resolution_m,
+        z_clip_m: 0.0,
+    };
+    source.bev_grid().context("ground-truth grid")?;
+    let observed = (!map.observed.is_empty()).then_some(map.observed.as_slice());
+    let labels = resample_labels(&cfg.grid, &source, &map.labels, observed)?;
+    let grid = cfg.grid.bev_grid()?;
+    Ok(BevLabels::new(
+        grid,
+        labels.iter().map(|l| l.unwrap_or(0)).collect(),
+        labels.iter().map(Option::is_some).collect(),
+    )?)
+}
+
+/// Every frame of `paths` with ground truth, as training samples, every `stride`-th frame.
+pub(crate) fn load_samples(
+    paths: &[PathBuf],
+    cfg: &ModelConfig,
+    stride: usize,
+) -> Result<Vec<TrainingSample>> {
+    let mut samples = Vec::new();
+    for path in paths {
+        let (rec, index, tf) = open(path)?;
+        let picked: Vec<usize> = (0..index.len()).step_by(stride.max(1)).collect();
+        let bar = progress::bar(picked.len() as u64, "loading");
+        for i in picked {
+            let frame =
+                load_frame(&rec, &index, i, &tf).with_context(|| format!("{} frame {i}", path.display()))?;
+            bar.inc(1);
+            let Some(map) = &frame.bev_gt else { continue };
+            let (pano, depth) = frame_inputs(&frame, cfg)?;
+            samples.push(TrainingSample { pano, depth, bev: frame_labels(map, cfg)? });
+        }
+        bar.finish_and_clear();
+    }
+    Ok(samples)
+}
+
+pub(crate) fn open(path: &Path) -> Result<(Recording, FrameIndex, recording::tf::TfBuffer)> {
+    let rec = Recording::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let topics = Topics::default();
+    let index = FrameIndex::build(&rec, &topics, 50_000_000)
+        .with_context(|| format!("indexing {}", path.display()))?;
+    let tf = load_transforms(&rec, &topics).with_context(|| format!("transforms of {}", path.display()))?;
+    Ok((rec, index, tf))
+}
+
+/// A training example: (augmented) sample -> network input, soft target and loss mask.
+fn example(
+    cfg: &ModelConfig,
+    sample: &humanoidpano::augment::AugmentedSample,
+    device: &Device,
+) -> Result<Example> {
+    let PreparedFrame { image, queries } =
+        prepare_frame(cfg, &sample.pano, &sample.depth, &Isometry3::IDENTITY, device)?;
+    let (r, c, l) = (cfg.grid.rows, cfg.grid.cols, cfg.n_classes);
+    let target = Tensor::from_slice(&sample.target.probs, (r * c, l), device)?.t()?.reshape((l, r, c))?;
+    let mask: Vec<f32> = sample.target.weight.iter().map(|&w| if w > 0.0 { 1.0 } else { 0.0 }).collect();
+    let mask = Tensor::from_vec(mask, (r, c), device)?;
+    Ok(Example { image, queries: queries.to_query_set(device)?, target, mask })
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let device = Device::Cpu;
+    let (mut cfg, resume) = match &args.resume {
+        Some(path) => {
+            let w = Weights::load(path).with_context(|| format!("resuming from {}", path.display()))?;
+            (w.config.clone(), Some(w))
+        }
+        None => (config_from_arg(&args.config)?, None),
+    };
+    if resume.is_none() {
+        let attn = &mut cfg.view_transform.attention;
+        attn.sda &= !args.no_sda;
+        attn.sgc &= !args.no_sgc;
+        if args.zero_padding {
+            attn.padding = SamplerPadding::Zeros;
+        }
+        let mut tags = Vec::new();
+        if args.no_sda {
+            tags.push("nosda");
+        }
+        if args.no_sgc {
+            tags.push("nosgc");
+        }
+        if args.aug {
+            tags.push("aug");
+        }
+        if !tags.is_empty() {
+            cfg.name = format!("{}-{}", cfg.name, tags.join("-"));
+        }
+    }
+    if args.batch == 0 || args.epochs == 0 {
+        bail!("--batch and --epochs must be positive");
+    }
+    let samples = load_samples(&args.data, &cfg, args.frame_stride)?;
+    if samples.is_empty() {
+        bail!("no frame with /humanoidpano/bev/gt in {:?}", args.data);
+    }
+    eprintln!(
+        "{} training frames, model {} ({}x{} input, {}x{} BEV)",
+        samples.len(),
+        cfg.name,
+        cfg.image_width,
+        cfg.image_height,
+        cfg.grid.rows,
+        cfg.grid.cols
+    );
+    let mut trainer = Trainer::new(&cfg, TrainerParams { lr: args.lr, ..Default::default() })?;
+    let mut first_epoch = 0;
+    if let Some(w) = &resume {
+        load_into_varmap(&trainer.varmap, w)?;
+        first_epoch = w.metadata.get("hpano.epoch").and_then(|e| e.parse::<usize>().ok()).unwrap_or(0);
+        eprintln!("resumed {} at epoch {first_epoch}", cfg.name);
+    }
+    let aug_cfg = AugmentConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    // Skip the draws of the epochs already done, so that a resumed run continues the same sequence.
+    let mut order: Vec<usize> = (0..samples.len()).collect();
+    for _ in 0..first_epoch {
+        order.shuffle(&mut rng);
+    }
+    let steps_per_epoch = samples.len().div_ceil(args.batch);
+    for epoch in first_epoch..args.epochs {
+        // Step decay as 360BEV's scheduler (x0.7 per step), three steps over the run.
+        let lr = args.lr * 0.7f64.powi((epoch / args.epochs.div_ceil(3).max(1)) as i32);
+        trainer.set_learning_rate(lr);
+        order.shuffle(&mut rng);
+        let bar = progress::bar(steps_per_epoch as u64, &format!("epoch {}", epoch + 1));
+        let mut sum = 0.0;
+        for (step, chunk) in order.chunks(args.batch).enumerate() {
+            let mut batch = Vec::with_capacity(chunk.len());
+            for &i in chunk {
+                let params = if args.aug {
+                    aug_cfg.sample(&mut rng, cfg.image_width as u32)
+                } else {
+                    AugmentParams::default()
+                };
+                let other = params.mix_lambda.map(|_| &samples[rng.random_range(0..samples.len())]);
+                let s = augment(&samples[i], other, &params, cfg.n_classes)?;
+                batch.push(example(&cfg, &s, &device)?);
+            }
+            let loss = trainer.train_step(&batch)?;
+            sum += loss as f64;
+            bar.set_message(format!("epoch {} loss {:.3}", epoch + 1, sum / (step + 1) as f64));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let mean = sum / steps_per_epoch as f64;
+        eprintln!("epoch {}/{}: mean loss {mean:.4} (lr {lr:.2e})", epoch + 1, args.epochs);
+        save_varmap(
+            &args.out,
+            &cfg,
+            &trainer.varmap,
+            &[
+                ("hpano.epoch", (epoch + 1).to_string()),
+                ("hpano.loss", format!("{mean:.5}")),
+                ("hpano.train_frames", samples.len().to_string()),
+                ("hpano.aug", args.aug.to_string()),
+            ],
+        )?;
+    }
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
