@@ -45,7 +45,12 @@ fn fixture() -> &'static Fixture {
     FIXTURE.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let world = world(SEED, 1.0, 0.0);
-        let error = Isometry3::from_yaw_pitch_roll(3f64.to_radians(), -2f64.to_radians(), 1f64.to_radians(), DVec3::new(0.03, 0.0, -0.02));
+        let error = Isometry3::from_yaw_pitch_roll(
+            3f64.to_radians(),
+            -2f64.to_radians(),
+            1f64.to_radians(),
+            DVec3::new(0.03, 0.0, -0.02),
+        );
         let clean = rec::record(&world, &dir.path().join("clean.mcap"), &options(None), &mut |_| {}).unwrap();
         let miscalibrated =
             rec::record(&world, &dir.path().join("mis.mcap"), &options(Some(error)), &mut |_| {}).unwrap();
@@ -171,7 +176,10 @@ fn miscalibration_changes_only_the_recorded_extrinsic() -> Result<()> {
         }
     }
     let true_pano_from_lidar = rec::isometry_from_json(&clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"])?;
-    ensure!(clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"] == mis_meta[rec::TRUTH_METADATA]["pano_from_lidar"]);
+    ensure!(
+        clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"]
+            == mis_meta[rec::TRUTH_METADATA]["pano_from_lidar"]
+    );
     ensure!(mis_meta[rec::TRUTH_METADATA]["miscalibrated"] == "true");
     // Clean: /tf_static gives the truth. Miscalibrated: the error times the truth; the camera mount is unchanged.
     let (base_from_pano, base_from_lidar) = tf_static(&clean)?;
@@ -209,18 +217,27 @@ fn lidar_points_lie_on_scene_surfaces_within_the_noise() -> Result<()> {
             let t = scan.stamp_ns + p.time_offset_ns as u64;
             let pose = f.world.odom_from_lidar(t);
             let world_point = pose.transform_point(d.as_dvec3()).as_vec3();
-            on_surface.push(boxes.iter().map(|b| b.distance_to_surface(world_point)).fold(f32::INFINITY, f32::min));
+            on_surface
+                .push(boxes.iter().map(|b| b.distance_to_surface(world_point)).fold(f32::INFINITY, f32::min));
             let unskewed = scan_pose.transform_point(d.as_dvec3()).as_vec3();
-            on_surface_unskewed.push(boxes.iter().map(|b| b.distance_to_surface(unskewed)).fold(f32::INFINITY, f32::min));
+            on_surface_unskewed
+                .push(boxes.iter().map(|b| b.distance_to_surface(unskewed)).fold(f32::INFINITY, f32::min));
             let ray = Ray::new(pose.translation.as_vec3(), pose.transform_vector(d.as_dvec3()).as_vec3());
             let hit = f.world.scene.cast(&ray, 1e-4, 50.0).context("point without a surface")?;
             residuals.push((d.length() - hit.hit.distance_m) as f64);
         }
         let mean = residuals.iter().sum::<f64>() / n as f64;
         let sigma = (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-        ensure!(mean.abs() < 0.002 && (0.017..0.023).contains(&sigma), "range error mean {mean} sigma {sigma}");
+        ensure!(
+            mean.abs() < 0.002 && (0.017..0.023).contains(&sigma),
+            "range error mean {mean} sigma {sigma}"
+        );
         let within = |v: &[f32], limit: f32| v.iter().filter(|&&d| d < limit).count() as f64 / n as f64;
-        ensure!(within(&on_surface, 0.08) > 0.999, "{} within 4 sigma of a surface", within(&on_surface, 0.08));
+        ensure!(
+            within(&on_surface, 0.08) > 0.999,
+            "{} within 4 sigma of a surface",
+            within(&on_surface, 0.08)
+        );
         // Ignoring the per-point times (motion distortion) puts points visibly off the surfaces.
         let (good, skewed) = (within(&on_surface, 0.04), within(&on_surface_unskewed, 0.04));
         if k > 0 {
@@ -273,7 +290,9 @@ fn bev_labels_are_the_surface_hit_at_each_reference_point() -> Result<()> {
         }
     }
     let share = matched as f64 / observed as f64;
-    eprintln!("BEV: {observed} observed cells, {share:.4} match the surface at their reference point, classes {classes:?}");
+    eprintln!(
+        "BEV: {observed} observed cells, {share:.4} match the surface at their reference point, classes {classes:?}"
+    );
     ensure!(observed > 4000, "{observed} observed cells");
     // The rest straddle an object's edge: their top-most point is not at the cell centre, so the ray to the
     // centre passes the object (0.5 % at 5 cm cells).
@@ -296,9 +315,13 @@ fn projection_agreement(path: &Path, world: &World) -> Result<f64> {
         for p in &scan.points {
             let t = scan.stamp_ns + p.time_offset_ns as u64;
             let truth_pose = world.odom_from_lidar(t);
-            let ray = Ray::new(truth_pose.translation.as_vec3(), truth_pose.transform_vector(p.position.as_dvec3()).as_vec3());
+            let ray = Ray::new(
+                truth_pose.translation.as_vec3(),
+                truth_pose.transform_vector(p.position.as_dvec3()).as_vec3(),
+            );
             let Some(surface) = world.scene.cast(&ray, 1e-4, 50.0) else { continue };
-            let point_in_pano = pano_from_odom * world.odom_from_base(t) * base_from_lidar * p.position.as_dvec3();
+            let point_in_pano =
+                pano_from_odom * world.odom_from_base(t) * base_from_lidar * p.position.as_dvec3();
             let (u, v) = pano.equirect.direction_to_pixel(point_in_pano);
             let Some((col, row)) = pano.equirect.pixel_of(u, v) else { continue };
             total += 1;
@@ -330,7 +353,8 @@ fn panorama_is_not_blank() -> Result<()> {
     ensure!(image.format == "jpeg");
     let rgb = image::load_from_memory(image.data)?.to_rgb8();
     ensure!(rgb.width() == 256 && rgb.height() == 128);
-    let lum: Vec<f64> = rgb.pixels().map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64).collect();
+    let lum: Vec<f64> =
+        rgb.pixels().map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64).collect();
     let mean = lum.iter().sum::<f64>() / lum.len() as f64;
     let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
     ensure!((40.0..220.0).contains(&mean) && var > 200.0, "mean {mean} variance {var}");
@@ -411,7 +435,9 @@ fn sample_logs_decode_completely() -> Result<()> {
         }
         let images = on(&all, rec::PANO_TOPIC);
         ensure!(images.len() >= 100, "{name}: {} panoramas (10 s at 10 Hz expected)", images.len());
-        let Decoded::CompressedImage(image) = decode(images[images.len() / 2])? else { anyhow::bail!("image") };
+        let Decoded::CompressedImage(image) = decode(images[images.len() / 2])? else {
+            anyhow::bail!("image")
+        };
         let rgb = image::load_from_memory(image.data)?.to_rgb8();
         ensure!(rgb.width() >= 1024 && rgb.height() * 2 == rgb.width());
         let lum: Vec<f64> = rgb.pixels().map(|p| p[1] as f64).collect();
@@ -419,7 +445,10 @@ fn sample_logs_decode_completely() -> Result<()> {
         let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
         ensure!(var > 200.0, "{name}: blank panorama (variance {var})");
         ensure!(metadata[rec::TRUTH_METADATA].contains_key("pano_from_lidar"));
-        ensure!(on(&all, rec::BEV_GT_TOPIC).len() == images.len() && on(&all, rec::LIDAR_TOPIC).len() == images.len());
+        ensure!(
+            on(&all, rec::BEV_GT_TOPIC).len() == images.len()
+                && on(&all, rec::LIDAR_TOPIC).len() == images.len()
+        );
     }
     ensure!(total_bytes < 25_000_000, "sample walks take {total_bytes} bytes");
     Ok(())

@@ -55,7 +55,9 @@ pub fn parse_miscalibration(text: &str) -> anyhow::Result<Isometry3> {
         }
         let mut out = [0.0; 3];
         for (slot, v) in out.iter_mut().zip(&values) {
-            *slot = v.parse::<f64>().with_context(|| format!("--miscalibrate {text:?}: {what}: {v:?} is not a number"))?;
+            *slot = v
+                .parse::<f64>()
+                .with_context(|| format!("--miscalibrate {text:?}: {what}: {v:?} is not a number"))?;
             if !slot.is_finite() {
                 bail!("--miscalibrate {text:?}: {what}: {v:?} is not finite");
             }
@@ -73,7 +75,12 @@ pub fn parse_miscalibration(text: &str) -> anyhow::Result<Isometry3> {
     if [x, y, z].iter().any(|v| v.abs() > 10.0) {
         bail!("--miscalibrate {text:?}: offsets must be within +-10 m");
     }
-    Ok(Isometry3::from_yaw_pitch_roll(yaw.to_radians(), pitch.to_radians(), roll.to_radians(), DVec3::new(x, y, z)))
+    Ok(Isometry3::from_yaw_pitch_roll(
+        yaw.to_radians(),
+        pitch.to_radians(),
+        roll.to_radians(),
+        DVec3::new(x, y, z),
+    ))
 }
 
 fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
@@ -100,11 +107,20 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
         seed: args.seed,
         duration_s: args.seconds,
         drift_deg: args.drift_deg,
-        bev: BevSpec { rows: args.bev_cells, cols: args.bev_cells, resolution_m: args.bev_res, ..BevSpec::default() },
+        bev: BevSpec {
+            rows: args.bev_cells,
+            cols: args.bev_cells,
+            resolution_m: args.bev_res,
+            ..BevSpec::default()
+        },
         ..SynthConfig::default()
     };
-    let options =
-        RecordOptions { pano_width: args.pano_width, jpeg_quality: args.jpeg_quality, miscalibration, ..RecordOptions::default() };
+    let options = RecordOptions {
+        pano_width: args.pano_width,
+        jpeg_quality: args.jpeg_quality,
+        miscalibration,
+        ..RecordOptions::default()
+    };
     Ok((config, options))
 }
 
@@ -137,11 +153,25 @@ mod tests {
     fn miscalibration_parses_with_and_without_units() {
         let a = parse_miscalibration("2,-1,0.5 deg; 0.02,0,-0.01 m").unwrap();
         let (y, p, r) = a.yaw_pitch_roll();
-        assert!((y.to_degrees() - 2.0).abs() < 1e-9 && (p.to_degrees() + 1.0).abs() < 1e-9 && (r.to_degrees() - 0.5).abs() < 1e-9);
+        assert!(
+            (y.to_degrees() - 2.0).abs() < 1e-9
+                && (p.to_degrees() + 1.0).abs() < 1e-9
+                && (r.to_degrees() - 0.5).abs() < 1e-9
+        );
         assert!((a.translation - DVec3::new(0.02, 0.0, -0.01)).length() < 1e-12);
         let b = parse_miscalibration("1, 2, 3").unwrap();
         assert_eq!(b.translation, DVec3::ZERO);
-        for bad in ["", "1,2", "1,2,3,4", "a,b,c", "1,2,3; 1,2", "1,2,3; 1,2,3; 4,5,6", "500,0,0", "1,2,3; 20,0,0", "nan,0,0"] {
+        for bad in [
+            "",
+            "1,2",
+            "1,2,3,4",
+            "a,b,c",
+            "1,2,3; 1,2",
+            "1,2,3; 1,2,3; 4,5,6",
+            "500,0,0",
+            "1,2,3; 20,0,0",
+            "nan,0,0",
+        ] {
             assert!(parse_miscalibration(bad).is_err(), "{bad:?} accepted");
         }
     }

@@ -9,7 +9,9 @@ use humanoidpano::Isometry3;
 use humanoidpano::geometry::frames;
 use humanoidpano::synth::{BevTruth, EPOCH_NS, Mid360Scan, World};
 
-use crate::msgs::types::{BevMap, CompressedImage, FieldType, Header, PointCloud2, PointField, TfMessage, TransformStamped};
+use crate::msgs::types::{
+    BevMap, CompressedImage, FieldType, Header, PointCloud2, PointField, TfMessage, TransformStamped,
+};
 use crate::writer::RecordingWriter;
 use crate::{Error, Result};
 
@@ -79,7 +81,10 @@ pub fn isometry_to_json(t: &Isometry3) -> String {
 
 /// Parses `[qx, qy, qz, qw, tx, ty, tz]` (the `hpano.truth` form).
 pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
-    let bad = || Error::InvalidValue { what: "transform [qx, qy, qz, qw, tx, ty, tz]".into(), value: text.to_owned() };
+    let bad = || Error::InvalidValue {
+        what: "transform [qx, qy, qz, qw, tx, ty, tz]".into(),
+        value: text.to_owned(),
+    };
     let v: Vec<f64> = serde_json::from_str(text).map_err(|_| bad())?;
     let [qx, qy, qz, qw, tx, ty, tz] = v[..] else { return Err(bad()) };
     let q = glam::DQuat::from_xyzw(qx, qy, qz, qw);
@@ -92,7 +97,15 @@ pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
 fn ypr_deg_xyz_m(t: &Isometry3) -> String {
     let (y, p, r) = t.yaw_pitch_roll();
     let v = t.translation;
-    format!("{:.4},{:.4},{:.4} deg; {:.4},{:.4},{:.4} m", y.to_degrees(), p.to_degrees(), r.to_degrees(), v.x, v.y, v.z)
+    format!(
+        "{:.4},{:.4},{:.4} deg; {:.4},{:.4},{:.4} m",
+        y.to_degrees(),
+        p.to_degrees(),
+        r.to_degrees(),
+        v.x,
+        v.y,
+        v.z
+    )
 }
 
 /// The `livox_ros_driver2` PointCloud2 layout: x, y, z, intensity f32 at 0, 4, 8, 12; tag u8 at 16;
@@ -161,7 +174,12 @@ fn tf(stamp_ns: u64, parent: &str, child: &str, parent_from_child: Isometry3) ->
 
 /// Records `world` to `out` (atomically: nothing appears under `out` unless this returns `Ok`).
 /// `on_frame(k)` is called after frame `k` is written. Output depends only on the world and `options`.
-pub fn record(world: &World, out: &Path, options: &RecordOptions, on_frame: &mut dyn FnMut(usize)) -> Result<PathBuf> {
+pub fn record(
+    world: &World,
+    out: &Path,
+    options: &RecordOptions,
+    on_frame: &mut dyn FnMut(usize),
+) -> Result<PathBuf> {
     options.validate()?;
     let start = world.frame_stamp_ns(0);
     let true_pano_from_lidar = world.pano_from_lidar(start);
@@ -227,12 +245,23 @@ pub fn record(world: &World, out: &Path, options: &RecordOptions, on_frame: &mut
         let jpeg = encode_jpeg(&pano.rgb, width, height, options.jpeg_quality)?;
         // /tf up to and including this frame's stamp, so a reader can interpolate the pose of every message.
         while next_tf_ns <= stamp {
-            let msg = TfMessage { transforms: vec![tf(next_tf_ns, frames::ODOM, frames::BASE_LINK, world.odom_from_base(next_tf_ns))] };
+            let msg = TfMessage {
+                transforms: vec![tf(
+                    next_tf_ns,
+                    frames::ODOM,
+                    frames::BASE_LINK,
+                    world.odom_from_base(next_tf_ns),
+                )],
+            };
             writer.write(TF_TOPIC, &msg, next_tf_ns)?;
             next_tf_ns += tf_period_ns;
         }
         let header = |frame_id: &str| Header { stamp_ns: stamp, frame_id: frame_id.to_owned() };
-        writer.write(PANO_TOPIC, &CompressedImage { header: header(frames::PANO), format: "jpeg".into(), data: &jpeg }, stamp)?;
+        writer.write(
+            PANO_TOPIC,
+            &CompressedImage { header: header(frames::PANO), format: "jpeg".into(), data: &jpeg },
+            stamp,
+        )?;
         let data = livox_cloud_bytes(&scan);
         let width_points = scan.scan.points.len() as u32;
         let cloud = PointCloud2 {
@@ -251,7 +280,9 @@ pub fn record(world: &World, out: &Path, options: &RecordOptions, on_frame: &mut
         let odom_from_bev = world.odom_from_pano(stamp) * world.bev_from_pano(stamp).inverse();
         writer.write(BEV_GT_TOPIC, &bev_message(&bev, stamp, odom_from_bev), stamp)?;
         if config.drift_deg > 0.0 {
-            let msg = TfMessage { transforms: vec![tf(stamp, frames::PANO, frames::LIDAR, world.pano_from_lidar(stamp))] };
+            let msg = TfMessage {
+                transforms: vec![tf(stamp, frames::PANO, frames::LIDAR, world.pano_from_lidar(stamp))],
+            };
             writer.write(TRUTH_TF_TOPIC, &msg, stamp)?;
         }
         on_frame(k);
@@ -259,7 +290,14 @@ pub fn record(world: &World, out: &Path, options: &RecordOptions, on_frame: &mut
     // Poses through the end of the last LiDAR frame (its points are fired until then).
     let end = world.frame_stamp_ns(world.frame_count() - 1) + frame_period;
     while next_tf_ns <= end {
-        let msg = TfMessage { transforms: vec![tf(next_tf_ns, frames::ODOM, frames::BASE_LINK, world.odom_from_base(next_tf_ns))] };
+        let msg = TfMessage {
+            transforms: vec![tf(
+                next_tf_ns,
+                frames::ODOM,
+                frames::BASE_LINK,
+                world.odom_from_base(next_tf_ns),
+            )],
+        };
         writer.write(TF_TOPIC, &msg, next_tf_ns)?;
         next_tf_ns += tf_period_ns;
     }

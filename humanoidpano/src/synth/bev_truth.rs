@@ -132,7 +132,8 @@ mod tests {
     fn top_most_point_wins_and_clip_drops_high_points() {
         // Two pixels looking at the same cell: one at a floor point, one higher up; a third above the clip.
         let eq = Equirect::new(8, 4);
-        let mut pano = Panorama { equirect: eq, rgb: vec![0; 96], depth_m: vec![0.0; 32], class_ids: vec![0; 32] };
+        let mut pano =
+            Panorama { equirect: eq, rgb: vec![0; 96], depth_m: vec![0.0; 32], class_ids: vec![0; 32] };
         let spec = BevSpec { rows: 4, cols: 4, resolution_m: 1.0, z_clip_m: 0.8 };
         // Row 3 looks 67.5 deg down, row 2 22.5 deg down, row 0 67.5 deg up; column 4 looks 22.5 deg right.
         let place = |pano: &mut Panorama, row: u32, x: f64, class_id: u8| {

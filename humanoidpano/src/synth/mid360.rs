@@ -106,7 +106,8 @@ impl Mid360 {
     ) -> Mid360Scan {
         let stamp_ns = origin_ns + first * self.period_ns();
         // Noise is drawn in firing order before the parallel cast, so that output does not depend on threads.
-        let noise: Vec<(f32, f32)> = (0..count).map(|_| (gaussian(rng), rng.random_range(-1.5f32..1.5))).collect();
+        let noise: Vec<(f32, f32)> =
+            (0..count).map(|_| (gaussian(rng), rng.random_range(-1.5f32..1.5))).collect();
         let points: Vec<Option<(LidarPoint, u8)>> = noise
             .par_iter()
             .enumerate()

@@ -52,7 +52,14 @@ pub struct SynthConfig {
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        Self { seed: 0, duration_s: 10.0, frame_rate_hz: 10.0, drift_deg: 0.0, lidar: Mid360::default(), bev: BevSpec::default() }
+        Self {
+            seed: 0,
+            duration_s: 10.0,
+            frame_rate_hz: 10.0,
+            drift_deg: 0.0,
+            lidar: Mid360::default(),
+            bev: BevSpec::default(),
+        }
     }
 }
 

@@ -191,7 +191,8 @@ impl Bvh {
             if node.count > 0 {
                 let first = node.first_or_right as usize;
                 for &index in &self.order[first..first + node.count as usize] {
-                    if let Some((t, axis)) = self.boxes[index as usize].entry(ray.origin, inv, t_min, *limit) {
+                    if let Some((t, axis)) = self.boxes[index as usize].entry(ray.origin, inv, t_min, *limit)
+                    {
                         *limit = t;
                         if on_hit(index, t, axis) {
                             return;
@@ -293,15 +294,31 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let boxes: Vec<Aabb> = (0..300)
             .map(|_| {
-                let c = Vec3::new(rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0), rng.random_range(-3.0..3.0));
-                let h = Vec3::new(rng.random_range(0.05..1.0), rng.random_range(0.05..1.0), rng.random_range(0.05..1.0));
+                let c = Vec3::new(
+                    rng.random_range(-10.0..10.0),
+                    rng.random_range(-10.0..10.0),
+                    rng.random_range(-3.0..3.0),
+                );
+                let h = Vec3::new(
+                    rng.random_range(0.05..1.0),
+                    rng.random_range(0.05..1.0),
+                    rng.random_range(0.05..1.0),
+                );
                 Aabb::from_corners(c - h, c + h)
             })
             .collect();
         let bvh = Bvh::new(boxes.clone());
         for _ in 0..2000 {
-            let origin = Vec3::new(rng.random_range(-12.0..12.0), rng.random_range(-12.0..12.0), rng.random_range(-4.0..4.0));
-            let dir = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let origin = Vec3::new(
+                rng.random_range(-12.0..12.0),
+                rng.random_range(-12.0..12.0),
+                rng.random_range(-4.0..4.0),
+            );
+            let dir = Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
             let ray = Ray::new(origin, dir);
             if ray.direction == Vec3::ZERO {
                 continue;

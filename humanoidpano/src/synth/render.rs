@@ -128,7 +128,10 @@ mod tests {
         let grey = Material::new(class::WALL, Vec3::splat(0.6), Pattern::Plain, 0.5);
         let red = Material::new(class::PICTURE, Vec3::new(0.8, 0.05, 0.05), Pattern::Plain, 0.5);
         let floor = Material::new(class::FLOOR, Vec3::splat(0.4), Pattern::Plain, 0.5);
-        let b = |lo: [f32; 3], hi: [f32; 3], material| SceneBox { aabb: Aabb::from_corners(lo.into(), hi.into()), material };
+        let b = |lo: [f32; 3], hi: [f32; 3], material| SceneBox {
+            aabb: Aabb::from_corners(lo.into(), hi.into()),
+            material,
+        };
         let boxes = vec![
             b([-2.1, -2.1, -0.1], [2.1, 2.1, 0.0], 2),
             b([-2.1, -2.1, 3.0], [2.1, 2.1, 3.1], 0),
@@ -138,7 +141,13 @@ mod tests {
             b([-2.1, -2.1, 0.0], [2.1, -2.0, 3.0], 0),
         ];
         let rect = Rect::new(Vec2::splat(-2.1), Vec2::splat(2.1));
-        let room = Room { rect, interior: rect, kind: RoomKind::Living, light_m: Vec3::new(0.0, 0.0, 2.8), light_power: 5.0 };
+        let room = Room {
+            rect,
+            interior: rect,
+            kind: RoomKind::Living,
+            light_m: Vec3::new(0.0, 0.0, 2.8),
+            light_power: 5.0,
+        };
         Scene::from_parts(BuildingKind::Apartment, 3.0, vec![room], vec![], vec![grey, red, floor], boxes)
     }
 
@@ -168,7 +177,8 @@ mod tests {
         let eq = Equirect::new(64, 32);
         let a = render_panorama(&scene, &Isometry3::from_translation(DVec3::new(0.0, 0.0, 1.5)), eq);
         // Yaw by +90 deg: the red wall (+x) is now on the camera's right, a quarter turn right of centre.
-        let yawed = Isometry3::from_yaw_pitch_roll(std::f64::consts::FRAC_PI_2, 0.0, 0.0, DVec3::new(0.0, 0.0, 1.5));
+        let yawed =
+            Isometry3::from_yaw_pitch_roll(std::f64::consts::FRAC_PI_2, 0.0, 0.0, DVec3::new(0.0, 0.0, 1.5));
         let b = render_panorama(&scene, &yawed, eq);
         assert_eq!(a.class_at(32, 16), Some(class::PICTURE));
         assert_eq!(b.class_at(48, 16), Some(class::PICTURE));

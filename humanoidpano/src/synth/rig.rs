@@ -40,7 +40,11 @@ pub struct Rig {
 impl Rig {
     pub fn generate(rng: &mut ChaCha8Rng, drift_deg: f64) -> Self {
         let deg = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| rng.random_range(lo..hi).to_radians();
-        let pano_t = DVec3::new(rng.random_range(0.03..0.07), rng.random_range(-0.01..0.01), rng.random_range(0.48..0.52));
+        let pano_t = DVec3::new(
+            rng.random_range(0.03..0.07),
+            rng.random_range(-0.01..0.01),
+            rng.random_range(0.48..0.52),
+        );
         let base_from_pano = Isometry3::from_yaw_pitch_roll(
             deg(rng, -2.0, 2.0),
             deg(rng, -1.0, 1.0),
@@ -48,7 +52,11 @@ impl Rig {
             pano_t,
         );
         let lidar_t = pano_t
-            + DVec3::new(rng.random_range(0.0..0.04), rng.random_range(-0.02..0.02), -rng.random_range(0.10..0.15));
+            + DVec3::new(
+                rng.random_range(0.0..0.04),
+                rng.random_range(-0.02..0.02),
+                -rng.random_range(0.10..0.15),
+            );
         let base_from_lidar = Isometry3::from_yaw_pitch_roll(
             deg(rng, -5.0, 5.0),
             deg(rng, 8.0, 14.0),
@@ -57,7 +65,11 @@ impl Rig {
         );
         let drift = (drift_deg > 0.0).then(|| Drift {
             amplitude_rad: drift_deg.to_radians(),
-            periods_s: [rng.random_range(5.0..12.0), rng.random_range(5.0..12.0), rng.random_range(5.0..12.0)],
+            periods_s: [
+                rng.random_range(5.0..12.0),
+                rng.random_range(5.0..12.0),
+                rng.random_range(5.0..12.0),
+            ],
             phases_rad: [
                 rng.random_range(0.0..std::f64::consts::TAU),
                 rng.random_range(0.0..std::f64::consts::TAU),

@@ -153,8 +153,10 @@ impl Scene {
         materials: Vec<Material>,
         boxes: Vec<SceneBox>,
     ) -> Self {
-        let boxes: Vec<SceneBox> =
-            boxes.into_iter().filter(|b| (b.material as usize) < materials.len() && b.aabb.is_valid()).collect();
+        let boxes: Vec<SceneBox> = boxes
+            .into_iter()
+            .filter(|b| (b.material as usize) < materials.len() && b.aabb.is_valid())
+            .collect();
         let bvh = Bvh::new(boxes.iter().map(|b| b.aabb).collect());
         Self { kind, height_m, rooms, doors, materials, boxes, bvh }
     }
@@ -197,10 +199,11 @@ impl Scene {
 
     /// Bounding rectangle of all rooms.
     pub fn footprint(&self) -> Rect {
-        self.rooms.iter().fold(
-            Rect { min: Vec2::splat(f32::INFINITY), max: Vec2::splat(f32::NEG_INFINITY) },
-            |acc, r| Rect { min: acc.min.min(r.rect.min), max: acc.max.max(r.rect.max) },
-        )
+        self.rooms
+            .iter()
+            .fold(Rect { min: Vec2::splat(f32::INFINITY), max: Vec2::splat(f32::NEG_INFINITY) }, |acc, r| {
+                Rect { min: acc.min.min(r.rect.min), max: acc.max.max(r.rect.max) }
+            })
     }
 
     /// Boxes a walking body (feet above 5 cm, head below 1.9 m) collides with.
@@ -210,7 +213,8 @@ impl Scene {
 
     /// The class ids present in the scene, ascending.
     pub fn classes(&self) -> Vec<u8> {
-        let mut ids: Vec<u8> = self.boxes.iter().map(|b| self.materials[b.material as usize].class_id).collect();
+        let mut ids: Vec<u8> =
+            self.boxes.iter().map(|b| self.materials[b.material as usize].class_id).collect();
         ids.sort_unstable();
         ids.dedup();
         ids
@@ -368,12 +372,14 @@ impl<'r> Generator<'r> {
 
     fn tint(&mut self, base: [f32; 3], spread: f32) -> Vec3 {
         let v = Vec3::from(base);
-        let d = Vec3::new(self.range(-spread, spread), self.range(-spread, spread), self.range(-spread, spread));
+        let d =
+            Vec3::new(self.range(-spread, spread), self.range(-spread, spread), self.range(-spread, spread));
         (v + d).clamp(Vec3::splat(0.02), Vec3::splat(0.95))
     }
 
     fn paint(&mut self) -> u16 {
-        let palettes = [[0.85, 0.82, 0.75], [0.75, 0.8, 0.85], [0.85, 0.78, 0.7], [0.8, 0.85, 0.78], [0.9, 0.9, 0.88]];
+        let palettes =
+            [[0.85, 0.82, 0.75], [0.75, 0.8, 0.85], [0.85, 0.78, 0.7], [0.8, 0.85, 0.78], [0.9, 0.9, 0.88]];
         let base = palettes[self.rng.random_range(0..palettes.len())];
         let albedo = self.tint(base, 0.04);
         let pattern = if self.chance(0.3) {
@@ -392,7 +398,8 @@ impl<'r> Generator<'r> {
     }
 
     fn fabric(&mut self, class_id: u8) -> u16 {
-        let tones = [[0.3, 0.35, 0.5], [0.55, 0.25, 0.2], [0.45, 0.45, 0.42], [0.25, 0.45, 0.3], [0.7, 0.65, 0.55]];
+        let tones =
+            [[0.3, 0.35, 0.5], [0.55, 0.25, 0.2], [0.45, 0.45, 0.42], [0.25, 0.45, 0.3], [0.7, 0.65, 0.55]];
         let base = tones[self.rng.random_range(0..tones.len())];
         let albedo = self.tint(base, 0.05);
         self.material(Material::new(class_id, albedo, Pattern::Noise { scale_m: 0.04, amount: 0.12 }, 0.25))
@@ -409,7 +416,8 @@ impl<'r> Generator<'r> {
 
     fn object_material(&mut self) -> u16 {
         let albedo = Vec3::new(self.range(0.05, 0.9), self.range(0.05, 0.9), self.range(0.05, 0.9));
-        let pattern = if self.chance(0.5) { Pattern::Plain } else { Pattern::Noise { scale_m: 0.02, amount: 0.2 } };
+        let pattern =
+            if self.chance(0.5) { Pattern::Plain } else { Pattern::Noise { scale_m: 0.02, amount: 0.2 } };
         let reflectivity = self.range(0.1, 0.9);
         self.material(Material::new(class::OBJECTS, albedo, pattern, reflectivity))
     }
@@ -422,7 +430,8 @@ impl<'r> Generator<'r> {
         };
         let (cells, doors) = self.floor_plan(kind);
         let rooms = self.assign_rooms(kind, &cells, height_m);
-        let footprint = cells.iter().fold(cells[0], |acc, c| Rect { min: acc.min.min(c.min), max: acc.max.max(c.max) });
+        let footprint =
+            cells.iter().fold(cells[0], |acc, c| Rect { min: acc.min.min(c.min), max: acc.max.max(c.max) });
         let mut openings: Vec<[Vec<Opening>; 4]> = (0..rooms.len()).map(|_| Default::default()).collect();
         let mut blocks: Vec<Vec<Block>> = vec![Vec::new(); rooms.len()];
         for door in &doors {
@@ -448,8 +457,12 @@ impl<'r> Generator<'r> {
     fn floor_plan(&mut self, kind: BuildingKind) -> (Vec<Rect>, Vec<Door>) {
         loop {
             let (w, d, target) = match kind {
-                BuildingKind::Apartment => (self.range(8.0, 12.0), self.range(7.0, 10.0), self.rng.random_range(4..=6)),
-                BuildingKind::Office => (self.range(10.0, 14.0), self.range(8.0, 11.0), self.rng.random_range(4..=7)),
+                BuildingKind::Apartment => {
+                    (self.range(8.0, 12.0), self.range(7.0, 10.0), self.rng.random_range(4..=6))
+                }
+                BuildingKind::Office => {
+                    (self.range(10.0, 14.0), self.range(8.0, 11.0), self.rng.random_range(4..=7))
+                }
             };
             let w = (w * 10.0).round() / 10.0;
             let d = (d * 10.0).round() / 10.0;
@@ -520,8 +533,12 @@ impl<'r> Generator<'r> {
         by_area.sort_by(|&a, &b| cells[b].area().total_cmp(&cells[a].area()).then(a.cmp(&b)));
         let mut kinds = vec![RoomKind::Office; cells.len()];
         let sequence: &[RoomKind] = match kind {
-            BuildingKind::Apartment => &[RoomKind::Living, RoomKind::Kitchen, RoomKind::Bedroom, RoomKind::Bedroom],
-            BuildingKind::Office => &[RoomKind::Office, RoomKind::Meeting, RoomKind::Kitchen, RoomKind::Office],
+            BuildingKind::Apartment => {
+                &[RoomKind::Living, RoomKind::Kitchen, RoomKind::Bedroom, RoomKind::Bedroom]
+            }
+            BuildingKind::Office => {
+                &[RoomKind::Office, RoomKind::Meeting, RoomKind::Kitchen, RoomKind::Office]
+            }
         };
         for (rank, &i) in by_area.iter().enumerate() {
             kinds[i] = if rank + 1 == cells.len() {
@@ -530,7 +547,8 @@ impl<'r> Generator<'r> {
                 sequence[rank.min(sequence.len() - 1)]
             };
         }
-        let footprint = cells.iter().fold(cells[0], |acc, c| Rect { min: acc.min.min(c.min), max: acc.max.max(c.max) });
+        let footprint =
+            cells.iter().fold(cells[0], |acc, c| Rect { min: acc.min.min(c.min), max: acc.max.max(c.max) });
         cells
             .iter()
             .zip(kinds)
@@ -578,8 +596,15 @@ impl<'r> Generator<'r> {
         }
     }
 
-    fn door(&mut self, door: &Door, rooms: &[Room], openings: &mut [[Vec<Opening>; 4]], blocks: &mut [Vec<Block>]) {
-        let (line, c) = if door.along_x { (door.centre.y, door.centre.x) } else { (door.centre.x, door.centre.y) };
+    fn door(
+        &mut self,
+        door: &Door,
+        rooms: &[Room],
+        openings: &mut [[Vec<Opening>; 4]],
+        blocks: &mut [Vec<Block>],
+    ) {
+        let (line, c) =
+            if door.along_x { (door.centre.y, door.centre.x) } else { (door.centre.x, door.centre.y) };
         let half = 0.5 * door.width_m;
         for &r in &door.rooms {
             if let Some(e) = Self::edge_index(&rooms[r], door.along_x, line) {
@@ -604,14 +629,22 @@ impl<'r> Generator<'r> {
             -1.0
         };
         let hinge_low = self.chance(0.5);
-        let (u0, u1) = if hinge_low { (c - half - 0.05, c - half - 0.01) } else { (c + half + 0.01, c + half + 0.05) };
-        let frame = Frame { along_axis: if door.along_x { 0 } else { 1 }, origin_along: 0.0, fixed: line, inward };
-        let leaf = frame.world(Vec3::new(u0, INTERIOR_HALF_WALL_M, 0.0), Vec3::new(u1, door.width_m - 0.05, 2.0));
+        let (u0, u1) =
+            if hinge_low { (c - half - 0.05, c - half - 0.01) } else { (c + half + 0.01, c + half + 0.05) };
+        let frame =
+            Frame { along_axis: if door.along_x { 0 } else { 1 }, origin_along: 0.0, fixed: line, inward };
+        let leaf =
+            frame.world(Vec3::new(u0, INTERIOR_HALF_WALL_M, 0.0), Vec3::new(u1, door.width_m - 0.05, 2.0));
         let m = if self.chance(0.5) {
             self.plain(class::DOOR, [0.92, 0.92, 0.9], 0.7)
         } else {
             let albedo = self.tint([0.5, 0.33, 0.2], 0.05);
-            self.material(Material::new(class::DOOR, albedo, Pattern::Planks { width_m: 0.3, length_m: 2.5 }, 0.4))
+            self.material(Material::new(
+                class::DOOR,
+                albedo,
+                Pattern::Planks { width_m: 0.3, length_m: 2.5 },
+                0.4,
+            ))
         };
         self.add(leaf, m);
         // A handle.
@@ -624,7 +657,14 @@ impl<'r> Generator<'r> {
         self.add(handle, metal);
     }
 
-    fn windows(&mut self, _r: usize, room: &Room, footprint: &Rect, openings: &mut [Vec<Opening>; 4], blocks: &mut Vec<Block>) {
+    fn windows(
+        &mut self,
+        _r: usize,
+        room: &Room,
+        footprint: &Rect,
+        openings: &mut [Vec<Opening>; 4],
+        blocks: &mut Vec<Block>,
+    ) {
         let r = room.rect;
         let exterior = [
             (r.min.x - footprint.min.x).abs() < 1e-3,
@@ -637,7 +677,11 @@ impl<'r> Generator<'r> {
             if !exterior[e] {
                 continue;
             }
-            let (lo, hi) = if e < 2 { (room.interior.min.y, room.interior.max.y) } else { (room.interior.min.x, room.interior.max.x) };
+            let (lo, hi) = if e < 2 {
+                (room.interior.min.y, room.interior.max.y)
+            } else {
+                (room.interior.min.x, room.interior.max.x)
+            };
             let len = hi - lo;
             let p = if room.kind == RoomKind::Bathroom { 0.4 } else { 0.75 };
             if len < 2.0 || !(first || self.chance(p)) {
@@ -661,11 +705,21 @@ impl<'r> Generator<'r> {
             RoomKind::Bathroom | RoomKind::Kitchen => {
                 let albedo = self.tint([0.75, 0.75, 0.72], 0.08);
                 let size_m = self.range(0.2, 0.45);
-                self.material(Material::new(class::FLOOR, albedo, Pattern::Tiles { size_m, grout_m: 0.008 }, 0.6))
+                self.material(Material::new(
+                    class::FLOOR,
+                    albedo,
+                    Pattern::Tiles { size_m, grout_m: 0.008 },
+                    0.6,
+                ))
             }
             RoomKind::Bedroom | RoomKind::Office if self.chance(0.5) => {
                 let albedo = self.tint([0.4, 0.4, 0.42], 0.1);
-                self.material(Material::new(class::FLOOR, albedo, Pattern::Noise { scale_m: 0.03, amount: 0.15 }, 0.2))
+                self.material(Material::new(
+                    class::FLOOR,
+                    albedo,
+                    Pattern::Noise { scale_m: 0.03, amount: 0.15 },
+                    0.2,
+                ))
             }
             _ => self.wood(class::FLOOR),
         };
@@ -674,11 +728,22 @@ impl<'r> Generator<'r> {
         self.add(Aabb::from_corners(r.min.extend(height_m), r.max.extend(height_m + 0.05)), ceiling);
         let lamp = self.material(Material::new(class::CEILING, Vec3::ONE, Pattern::Lamp, 0.9));
         let c = r.centre();
-        self.add(Aabb::from_corners((c - Vec2::splat(0.25)).extend(height_m - 0.04), (c + Vec2::splat(0.25)).extend(height_m)), lamp);
+        self.add(
+            Aabb::from_corners(
+                (c - Vec2::splat(0.25)).extend(height_m - 0.04),
+                (c + Vec2::splat(0.25)).extend(height_m),
+            ),
+            lamp,
+        );
 
         let wall = if room.kind == RoomKind::Bathroom {
             let albedo = self.tint([0.8, 0.85, 0.88], 0.05);
-            self.material(Material::new(class::WALL, albedo, Pattern::Tiles { size_m: 0.2, grout_m: 0.006 }, 0.7))
+            self.material(Material::new(
+                class::WALL,
+                albedo,
+                Pattern::Tiles { size_m: 0.2, grout_m: 0.006 },
+                0.7,
+            ))
         } else {
             self.paint()
         };
@@ -709,8 +774,20 @@ impl<'r> Generator<'r> {
                 if op.bottom > 0.0 {
                     self.add(frame.world(Vec3::new(op.lo, 0.0, 0.0), Vec3::new(op.hi, t, op.bottom)), wall);
                     // Window: a pane in the middle of the wall and a sill.
-                    self.add(frame.world(Vec3::new(op.lo, 0.5 * t - 0.01, op.bottom), Vec3::new(op.hi, 0.5 * t + 0.01, op.top)), pane);
-                    self.add(frame.world(Vec3::new(op.lo - 0.05, 0.0, op.bottom - 0.03), Vec3::new(op.hi + 0.05, t + 0.04, op.bottom)), frame_m);
+                    self.add(
+                        frame.world(
+                            Vec3::new(op.lo, 0.5 * t - 0.01, op.bottom),
+                            Vec3::new(op.hi, 0.5 * t + 0.01, op.top),
+                        ),
+                        pane,
+                    );
+                    self.add(
+                        frame.world(
+                            Vec3::new(op.lo - 0.05, 0.0, op.bottom - 0.03),
+                            Vec3::new(op.hi + 0.05, t + 0.04, op.bottom),
+                        ),
+                        frame_m,
+                    );
                 }
                 self.add(frame.world(Vec3::new(op.lo, 0.0, op.top), Vec3::new(op.hi, t, height_m)), wall);
                 cursor = cursor.max(op.hi);
@@ -723,7 +800,10 @@ impl<'r> Generator<'r> {
             let mut cursor = lo;
             for op in ops.iter().filter(|o| o.bottom == 0.0) {
                 if op.lo > cursor {
-                    self.add(frame.world(Vec3::new(cursor, t, 0.0), Vec3::new(op.lo, t + 0.015, 0.08)), skirting);
+                    self.add(
+                        frame.world(Vec3::new(cursor, t, 0.0), Vec3::new(op.lo, t + 0.015, 0.08)),
+                        skirting,
+                    );
                 }
                 cursor = cursor.max(op.hi);
             }
@@ -771,17 +851,25 @@ impl<'r> Generator<'r> {
         let size = room.interior.size();
         let centre = room.interior.centre();
         // A central table (with chairs) in large rooms; otherwise the centre stays free.
-        let wants_table = matches!(room.kind, RoomKind::Meeting | RoomKind::Kitchen | RoomKind::Office | RoomKind::Living);
+        let wants_table =
+            matches!(room.kind, RoomKind::Meeting | RoomKind::Kitchen | RoomKind::Office | RoomKind::Living);
         let mut central = false;
-        if wants_table && size.min_element() >= 4.0 && !largest || room.kind == RoomKind::Meeting && size.min_element() >= 3.4 {
+        if wants_table && size.min_element() >= 4.0 && !largest
+            || room.kind == RoomKind::Meeting && size.min_element() >= 3.4
+        {
             let (tw, td) = if room.kind == RoomKind::Meeting {
                 ((size.x - 2.4).clamp(1.2, 3.0), (size.y - 2.4).clamp(0.8, 1.4))
             } else {
                 (self.range(1.0, 1.6), self.range(0.8, 1.0))
             };
             let item = self.table_with_chairs(tw, td);
-            let rect = Rect::new(centre - 0.5 * Vec2::new(item.width, item.depth), centre + 0.5 * Vec2::new(item.width, item.depth));
-            if room.interior.expand(-0.9).contains_rect(&rect) && !blocks.iter().any(|b| b.rect.overlaps(&rect)) {
+            let rect = Rect::new(
+                centre - 0.5 * Vec2::new(item.width, item.depth),
+                centre + 0.5 * Vec2::new(item.width, item.depth),
+            );
+            if room.interior.expand(-0.9).contains_rect(&rect)
+                && !blocks.iter().any(|b| b.rect.overlaps(&rect))
+            {
                 let frame = Frame { along_axis: 0, origin_along: rect.min.x, fixed: rect.min.y, inward: 1.0 };
                 self.emit(&frame, &item);
                 blocks.push(Block { rect, z0: 0.0, z1: item.height });
@@ -789,7 +877,11 @@ impl<'r> Generator<'r> {
             }
         }
         if !central {
-            blocks.push(Block { rect: Rect::new(centre - Vec2::splat(0.6), centre + Vec2::splat(0.6)), z0: 0.0, z1: 3.5 });
+            blocks.push(Block {
+                rect: Rect::new(centre - Vec2::splat(0.6), centre + Vec2::splat(0.6)),
+                z0: 0.0,
+                z1: 3.5,
+            });
         }
         if largest && room.kind != RoomKind::Bathroom {
             let stairs = self.stairs();
@@ -805,11 +897,25 @@ impl<'r> Generator<'r> {
                 (Self::cabinet, 1),
             ],
             RoomKind::Bedroom => {
-                vec![(Self::bed_set, 1), (Self::wardrobe, 1), (Self::desk_set, 1), (Self::shelving, 1), (Self::plant, 1)]
+                vec![
+                    (Self::bed_set, 1),
+                    (Self::wardrobe, 1),
+                    (Self::desk_set, 1),
+                    (Self::shelving, 1),
+                    (Self::plant, 1),
+                ]
             }
-            RoomKind::Bathroom => vec![(Self::toilet, 1), (Self::washbasin, 1), (Self::bath_or_shower, 1), (Self::cabinet, 1)],
+            RoomKind::Bathroom => {
+                vec![(Self::toilet, 1), (Self::washbasin, 1), (Self::bath_or_shower, 1), (Self::cabinet, 1)]
+            }
             RoomKind::Kitchen => {
-                vec![(Self::counter_run, 2), (Self::fridge, 1), (Self::shelving, 1), (Self::plant, 1), (Self::cabinet, 1)]
+                vec![
+                    (Self::counter_run, 2),
+                    (Self::fridge, 1),
+                    (Self::shelving, 1),
+                    (Self::plant, 1),
+                    (Self::cabinet, 1),
+                ]
             }
             RoomKind::Office => vec![
                 (Self::desk_set, 6),
@@ -818,7 +924,9 @@ impl<'r> Generator<'r> {
                 (Self::plant, 2),
                 (Self::sofa_set, 1),
             ],
-            RoomKind::Meeting => vec![(Self::shelving, 1), (Self::cabinet, 1), (Self::plant, 1), (Self::tv_stand, 1)],
+            RoomKind::Meeting => {
+                vec![(Self::shelving, 1), (Self::cabinet, 1), (Self::plant, 1), (Self::tv_stand, 1)]
+            }
         };
         for (build, count) in plan {
             let count = if count > 1 { self.rng.random_range(1..=count) } else { 1 };
@@ -855,7 +963,16 @@ impl<'r> Generator<'r> {
     }
 
     /// A thin panel on a wall (picture, mirror), away from openings and taller furniture.
-    fn hang(&mut self, faces: &[Face; 4], blocks: &mut Vec<Block>, w: f32, h: f32, zc: f32, thick: f32, material: u16) {
+    fn hang(
+        &mut self,
+        faces: &[Face; 4],
+        blocks: &mut Vec<Block>,
+        w: f32,
+        h: f32,
+        zc: f32,
+        thick: f32,
+        material: u16,
+    ) {
         for _ in 0..20 {
             let face = faces[self.rng.random_range(0..4)];
             if face.hi - face.lo < w + 0.4 {
@@ -884,14 +1001,28 @@ impl<'r> Generator<'r> {
     }
 
     fn table_parts(&mut self, parts: &mut Vec<Part>, u0: f32, v0: f32, w: f32, d: f32, h: f32) {
-        let m = if self.chance(0.6) { self.wood(class::TABLE) } else { self.plain(class::TABLE, [0.85, 0.85, 0.85], 0.7) };
+        let m = if self.chance(0.6) {
+            self.wood(class::TABLE)
+        } else {
+            self.plain(class::TABLE, [0.85, 0.85, 0.85], 0.7)
+        };
         parts.push(part([u0, v0, h - 0.04], [u0 + w, v0 + d, h], m));
         let legs = self.plain(class::TABLE, [0.2, 0.2, 0.2], 0.3);
         Self::legs(parts, w - 0.06, d - 0.06, u0 + 0.03, v0 + 0.03, h - 0.04, legs);
     }
 
     /// Objects standing on a surface rectangle at height `z`.
-    fn clutter(&mut self, parts: &mut Vec<Part>, u0: f32, v0: f32, w: f32, d: f32, z: f32, max_h: f32, count: usize) {
+    fn clutter(
+        &mut self,
+        parts: &mut Vec<Part>,
+        u0: f32,
+        v0: f32,
+        w: f32,
+        d: f32,
+        z: f32,
+        max_h: f32,
+        count: usize,
+    ) {
         for _ in 0..count {
             let ow = self.range(0.06, (0.3f32).min(0.5 * w));
             let od = self.range(0.06, (0.25f32).min(0.8 * d));
@@ -980,7 +1111,11 @@ impl<'r> Generator<'r> {
         let h = self.range(1.6, 2.1);
         let d = 0.35;
         let mut parts = Vec::new();
-        let m = if self.chance(0.5) { self.wood(class::SHELVING) } else { self.plain(class::SHELVING, [0.9, 0.9, 0.88], 0.7) };
+        let m = if self.chance(0.5) {
+            self.wood(class::SHELVING)
+        } else {
+            self.plain(class::SHELVING, [0.9, 0.9, 0.88], 0.7)
+        };
         parts.push(part([0.0, 0.0, 0.0], [0.02, d, h], m));
         parts.push(part([w - 0.02, 0.0, 0.0], [w, d, h], m));
         parts.push(part([0.0, 0.0, 0.0], [w, 0.02, h], m));
@@ -1000,7 +1135,11 @@ impl<'r> Generator<'r> {
         let w = self.range(0.6, 1.2);
         let h = self.range(0.7, 1.1);
         let mut parts = Vec::new();
-        let m = if self.chance(0.5) { self.wood(class::FURNITURE) } else { self.plain(class::FURNITURE, [0.7, 0.7, 0.72], 0.6) };
+        let m = if self.chance(0.5) {
+            self.wood(class::FURNITURE)
+        } else {
+            self.plain(class::FURNITURE, [0.7, 0.7, 0.72], 0.6)
+        };
         parts.push(part([0.0, 0.0, 0.0], [w, 0.45, h], m));
         let handle = self.plain(class::FURNITURE, [0.3, 0.3, 0.3], 0.5);
         parts.push(part([0.5 * w - 0.1, 0.45, h - 0.15], [0.5 * w + 0.1, 0.47, h - 0.12], handle));
@@ -1060,7 +1199,12 @@ impl<'r> Generator<'r> {
         parts.push(part([0.07, 0.07, 0.0], [0.43, 0.43, 0.35], pot));
         let leaves = {
             let albedo = self.tint([0.15, 0.4, 0.12], 0.05);
-            self.material(Material::new(class::OBJECTS, albedo, Pattern::Noise { scale_m: 0.03, amount: 0.35 }, 0.3))
+            self.material(Material::new(
+                class::OBJECTS,
+                albedo,
+                Pattern::Noise { scale_m: 0.03, amount: 0.35 },
+                0.3,
+            ))
         };
         let h = self.range(0.8, 1.4);
         parts.push(part([0.0, 0.0, 0.35], [0.5, 0.5, h], leaves));
@@ -1069,7 +1213,8 @@ impl<'r> Generator<'r> {
 
     fn toilet(&mut self) -> Item {
         let m = self.ceramic(class::TOILET);
-        let parts = vec![part([0.05, 0.15, 0.0], [0.45, 0.7, 0.4], m), part([0.0, 0.0, 0.0], [0.5, 0.2, 0.8], m)];
+        let parts =
+            vec![part([0.05, 0.15, 0.0], [0.45, 0.7, 0.4], m), part([0.0, 0.0, 0.0], [0.5, 0.2, 0.8], m)];
         Item::new(0.5, 0.7, parts)
     }
 
@@ -1111,7 +1256,8 @@ impl<'r> Generator<'r> {
         } else {
             let s = 0.9;
             let tray = self.ceramic(class::SHOWER);
-            let glass = self.material(Material::new(class::SHOWER, Vec3::new(0.6, 0.7, 0.72), Pattern::Plain, 0.15));
+            let glass =
+                self.material(Material::new(class::SHOWER, Vec3::new(0.6, 0.7, 0.72), Pattern::Plain, 0.15));
             let chrome = self.plain(class::SHOWER, [0.75, 0.75, 0.78], 0.7);
             let parts = vec![
                 part([0.0, 0.0, 0.0], [s, s, 0.06], tray),
@@ -1131,7 +1277,12 @@ impl<'r> Generator<'r> {
         let body = self.plain(class::COUNTER, [0.85, 0.85, 0.82], 0.7);
         let top = {
             let albedo = self.tint([0.3, 0.3, 0.3], 0.05);
-            self.material(Material::new(class::COUNTER, albedo, Pattern::Noise { scale_m: 0.01, amount: 0.2 }, 0.4))
+            self.material(Material::new(
+                class::COUNTER,
+                albedo,
+                Pattern::Noise { scale_m: 0.01, amount: 0.2 },
+                0.4,
+            ))
         };
         parts.push(part([0.0, 0.0, 0.0], [w, 0.6, 0.88], body));
         parts.push(part([0.0, 0.0, 0.88], [w, 0.62, 0.92], top));
@@ -1149,7 +1300,10 @@ impl<'r> Generator<'r> {
     fn fridge(&mut self) -> Item {
         let m = self.plain(class::FURNITURE, [0.85, 0.85, 0.85], 0.7);
         let handle = self.plain(class::FURNITURE, [0.4, 0.4, 0.4], 0.5);
-        let parts = vec![part([0.0, 0.0, 0.0], [0.7, 0.68, 1.85], m), part([0.6, 0.68, 0.9], [0.63, 0.7, 1.6], handle)];
+        let parts = vec![
+            part([0.0, 0.0, 0.0], [0.7, 0.68, 1.85], m),
+            part([0.6, 0.68, 0.9], [0.63, 0.7, 1.6], handle),
+        ];
         Item::new(0.7, 0.7, parts)
     }
 
@@ -1225,7 +1379,8 @@ mod tests {
             assert!(s.rooms.len() >= 3, "seed {seed}: {} rooms", s.rooms.len());
             assert_eq!(s.doors.len(), s.rooms.len() - 1, "a door per split joins every room");
             let classes = s.classes();
-            for must in [class::WALL, class::FLOOR, class::CEILING, class::DOOR, class::WINDOW, class::TOILET] {
+            for must in [class::WALL, class::FLOOR, class::CEILING, class::DOOR, class::WINDOW, class::TOILET]
+            {
                 assert!(classes.contains(&must), "seed {seed} lacks class {must}: {classes:?}");
             }
             assert!(classes.len() >= 14, "seed {seed}: only {classes:?}");

@@ -106,7 +106,8 @@ fn planks(base: Vec3, plane: Vec2, width_m: f32, length_m: f32) -> Vec3 {
 
 fn art(seed: u32, unit: Vec2) -> Vec3 {
     let colour = |k: u32| {
-        Vec3::new(hash_u(seed, k * 3), hash_u(seed, k * 3 + 1), hash_u(seed, k * 3 + 2)) * 0.85 + Vec3::splat(0.05)
+        Vec3::new(hash_u(seed, k * 3), hash_u(seed, k * 3 + 1), hash_u(seed, k * 3 + 2)) * 0.85
+            + Vec3::splat(0.05)
     };
     // Background gradient, then a few discs and bars painted over it.
     let mut c = colour(0).lerp(colour(1), unit.y);
@@ -197,8 +198,14 @@ mod tests {
         let face = tiles.albedo_at(Vec2::new(0.45, 0.15), Vec2::ZERO);
         assert!(luminance(face) > 3.0 * luminance(grout));
         let art = Material::new(6, Vec3::ONE, Pattern::Art { seed: 3 }, 0.5);
-        let samples: Vec<Vec3> =
-            (0..100).map(|i| art.albedo_at(Vec2::ZERO, Vec2::new((i % 10) as f32 / 10.0 + 0.05, (i / 10) as f32 / 10.0 + 0.05))).collect();
+        let samples: Vec<Vec3> = (0..100)
+            .map(|i| {
+                art.albedo_at(
+                    Vec2::ZERO,
+                    Vec2::new((i % 10) as f32 / 10.0 + 0.05, (i / 10) as f32 / 10.0 + 0.05),
+                )
+            })
+            .collect();
         let distinct = samples.iter().filter(|c| (**c - samples[0]).length() > 0.05).count();
         assert!(distinct > 10);
     }

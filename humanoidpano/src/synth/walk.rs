@@ -321,7 +321,12 @@ impl Grid {
 /// The legs of a tour, each string-pulled on its own (a later leg may come back into sight of an earlier
 /// one and must not be shortcut): start in the largest room, then walk from room to room through doors, now and
 /// then stopping at another spot of the same room, until the tour is `length_m` long.
-fn tour(scene: &Scene, grid: &Grid, rng: &mut ChaCha8Rng, length_m: f64) -> Result<Vec<Vec<DVec2>>, SynthError> {
+fn tour(
+    scene: &Scene,
+    grid: &Grid,
+    rng: &mut ChaCha8Rng,
+    length_m: f64,
+) -> Result<Vec<Vec<DVec2>>, SynthError> {
     let rooms = &scene.rooms;
     let mut by_area: Vec<usize> = (0..rooms.len()).collect();
     by_area.sort_by(|&a, &b| rooms[b].rect.area().total_cmp(&rooms[a].rect.area()).then(a.cmp(&b)));
@@ -449,7 +454,8 @@ fn headings(samples: &[DVec2]) -> Vec<f64> {
         let a = samples[i.saturating_sub(half)];
         let b = samples[(i + half).min(last)];
         let d = b - a;
-        let raw = if d.length_squared() > 1e-12 { d.y.atan2(d.x) } else { out.last().copied().unwrap_or(0.0) };
+        let raw =
+            if d.length_squared() > 1e-12 { d.y.atan2(d.x) } else { out.last().copied().unwrap_or(0.0) };
         let h = match out.last() {
             Some(&prev) => prev + wrap_pi(raw - prev),
             None => raw,
