@@ -25,8 +25,11 @@ pub enum Decoded<'a> {
     Generic(FieldTree),
 }
 
+/// A typed CDR decoder.
+type TypedDecoder = for<'a> fn(&'a [u8]) -> Result<Decoded<'a>>;
+
 /// The typed decoder for a ROS 2 type name (`pkg/msg/Name` or `pkg/Name`), if there is one.
-fn typed_ros2(schema_name: &str) -> Option<for<'a> fn(&'a [u8]) -> Result<Decoded<'a>>> {
+fn typed_ros2(schema_name: &str) -> Option<TypedDecoder> {
     Some(match short_type_name(schema_name).as_ref() {
         "sensor_msgs/CompressedImage" => |d| ros2::decode_compressed_image(d).map(Decoded::CompressedImage),
         "sensor_msgs/Image" => |d| ros2::decode_image(d).map(Decoded::Image),
