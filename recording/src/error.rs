@@ -54,7 +54,9 @@ pub enum Error {
     #[error("{path} is truncated: only the first {readable_bytes} of {total_bytes} bytes hold whole records")]
     TruncatedFile { path: PathBuf, readable_bytes: u64, total_bytes: u64 },
 
-    #[error("chunk at byte {chunk_offset}: CRC mismatch (saved {saved:#010x}, calculated {calculated:#010x})")]
+    #[error(
+        "chunk at byte {chunk_offset}: CRC mismatch (saved {saved:#010x}, calculated {calculated:#010x})"
+    )]
     BadChunkCrc { chunk_offset: u64, saved: u32, calculated: u32 },
 
     #[error("corrupt record at byte {offset}: {reason}")]
