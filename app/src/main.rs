@@ -1,14 +1,12 @@
 //! `hpano`: the command line (and, later, the window) over the hpano libraries.
 //! Each subcommand lives in its own module; this file only parses arguments and dispatches.
 
-mod calib;
 mod eval;
 mod infer;
 mod info;
 mod progress;
 mod synth;
 mod train;
-mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -25,16 +23,12 @@ enum Command {
     Info(info::InfoArgs),
     /// Write a synthetic humanoid recording (panorama + Mid-360 + BEV ground truth).
     Synth(synth::SynthArgs),
-    /// Open the viewer window on a recording (default: the bundled sample walk).
-    View(view::ViewArgs),
     /// Train the HumanoidPano model on recordings with BEV ground truth.
     Train(train::TrainArgs),
     /// Run a trained model on a recording; writes a copy with BEV predictions and SDA traces.
     Infer(infer::InferArgs),
     /// Score a trained model (or a trivial baseline) on recordings with ground truth.
     Eval(eval::EvalArgs),
-    /// Refine the camera-LiDAR extrinsic automatically (headless) and export it.
-    Calib(calib::CalibArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -42,11 +36,9 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Info(args) => info::run(args),
         Command::Synth(args) => synth::run(args),
-        Command::View(args) => view::run(args),
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
-        Command::Calib(args) => calib::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
