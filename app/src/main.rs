@@ -6,6 +6,7 @@ mod infer;
 mod info;
 mod progress;
 mod synth;
+mod view;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -29,6 +30,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Score a trained model (or a trivial baseline) on recordings with ground truth.
     Eval(eval::EvalArgs),
+    /// Open the viewer window on a recording (default: the bundled sample walk).
+    View(view::ViewArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -39,6 +42,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::View(args) => view::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
