@@ -101,7 +101,7 @@ fn cloud_bytes(layout: Layout, points: &[[f32; 4]]) -> (Vec<PointField>, u32, u3
             (xyzi(), 1, n, 16, 16 * n, true, data)
         }
         Layout::RowPadding => {
-            assert!(n % 2 == 0);
+            assert!(n.is_multiple_of(2));
             let width = n / 2;
             for row in points.chunks(width as usize) {
                 for p in row {
@@ -762,6 +762,9 @@ fn writer_rejects_unencodable_messages() -> Result<()> {
     Ok(())
 }
 
+/// Topic, sequence, log time, publish time, data.
+type CopiedMessage = (String, u32, u64, u64, Vec<u8>);
+
 #[test]
 fn copy_and_add_keeps_everything_and_adds_channels() -> Result<()> {
     let dir = tempfile::tempdir()?;
@@ -782,7 +785,7 @@ fn copy_and_add_keeps_everything_and_adds_channels() -> Result<()> {
     assert_eq!(std::fs::read(&input)?, before, "input modified");
 
     let after = std::fs::read(&output)?;
-    let read_all = |bytes: &[u8]| -> Result<Vec<(String, u32, u64, u64, Vec<u8>)>> {
+    let read_all = |bytes: &[u8]| -> Result<Vec<CopiedMessage>> {
         mcap::MessageStream::new(bytes)?
             .map(|m| {
                 let m = m?;
