@@ -10,8 +10,14 @@ use recording::pointcloud;
 
 /// Generic (`ros2msg` schema text) channels: a known type under an unknown name goes to the generic decoder.
 const GENERIC: [(&str, &str); 3] = [
-    ("test_msgs/msg/Everything", "int8 a\nuint64[] b\nstring c\nfloat64[3] d\nbool e\nEverything2 f\n================================================================================\nMSG: test_msgs/Everything2\nstring[] names\nbyte[] blob\nint32 x\n"),
-    ("test_msgs/msg/Nested", "std_msgs/Header header\ngeometry_msgs/Point[] points\nuint8 kind\nstring<=10 label\n================================================================================\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n================================================================================\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"),
+    (
+        "test_msgs/msg/Everything",
+        "int8 a\nuint64[] b\nstring c\nfloat64[3] d\nbool e\nEverything2 f\n================================================================================\nMSG: test_msgs/Everything2\nstring[] names\nbyte[] blob\nint32 x\n",
+    ),
+    (
+        "test_msgs/msg/Nested",
+        "std_msgs/Header header\ngeometry_msgs/Point[] points\nuint8 kind\nstring<=10 label\n================================================================================\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n================================================================================\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n================================================================================\nMSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n",
+    ),
     ("test_msgs/msg/Bounded", "int16[<=4] small\nstring s\nchar c\nfloat32 f\nint64 big 7\n"),
 ];
 
@@ -57,11 +63,18 @@ fuzz_target!(|input: &[u8]| {
         let (name, text) = GENERIC[index - typed - proto];
         (name, schemas::SCHEMA_ENCODING, text, schemas::MESSAGE_ENCODING)
     };
-    if let Ok(decoded) = decode_message(name, schema_encoding, schema_data.as_bytes(), message_encoding, data) {
+    if let Ok(decoded) = decode_message(name, schema_encoding, schema_data.as_bytes(), message_encoding, data)
+    {
         exercise(&decoded);
     }
     // The typed ROS 2 schemas through the generic decoder too (the same bytes, another reader).
     if index < typed {
-        let _ = decode_message("fuzz_msgs/msg/Same", schema_encoding, schema_data.as_bytes(), message_encoding, data);
+        let _ = decode_message(
+            "fuzz_msgs/msg/Same",
+            schema_encoding,
+            schema_data.as_bytes(),
+            message_encoding,
+            data,
+        );
     }
 });

@@ -19,6 +19,7 @@ fuzz_target!(|input: &[u8]| {
             Some(schema) => (schema.name.as_str(), schema.encoding.as_str(), &schema.data[..]),
             None => ("", "", &[][..]),
         };
-        let _ = decode_message(schema_name, schema_encoding, schema_data, &channel.message_encoding, &raw.data);
+        let _ =
+            decode_message(schema_name, schema_encoding, schema_data, &channel.message_encoding, &raw.data);
     }
 });
