@@ -1,6 +1,7 @@
 //! `hpano`: the command line (and, later, the window) over the hpano libraries.
 //! Each subcommand lives in its own module; this file only parses arguments and dispatches.
 
+mod calib;
 mod eval;
 mod infer;
 mod info;
@@ -30,6 +31,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Score a trained model (or a trivial baseline) on recordings with ground truth.
     Eval(eval::EvalArgs),
+    /// Refine the camera-LiDAR extrinsic automatically (headless) and export it.
+    Calib(calib::CalibArgs),
     /// Open the viewer window on a recording (default: the bundled sample walk).
     View(view::ViewArgs),
 }
@@ -42,6 +45,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Calib(args) => calib::run(args),
         Command::View(args) => view::run(args),
     };
     match result {

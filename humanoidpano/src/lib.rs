@@ -30,6 +30,7 @@
 
 pub mod augment;
 pub mod bev;
+pub mod calib;
 pub mod classes;
 pub mod equirect;
 pub mod error;

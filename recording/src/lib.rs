@@ -2,6 +2,7 @@
 //! Foxglove protobuf decoding into typed messages, the ROS 2 writer, transforms and frame assembly.
 //! Must not know about UI; geometry and sensor models live in `humanoidpano`.
 
+pub mod calib_export;
 pub mod error;
 pub mod file;
 pub mod frames;

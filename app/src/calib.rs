@@ -1,0 +1,228 @@
+//! `hpano calib`: the automatic camera-LiDAR refinement, headless, and the export files.
+//! Parses options, loads frames through `recording::calib_export`, reports; the math is `humanoidpano::calib`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+use humanoidpano::Isometry3;
+use humanoidpano::calib::export::{self, Extrinsic};
+use humanoidpano::calib::{RefineOptions, RefineResult, error_deg_m, refine};
+use recording::calib_export::{
+    evenly_spaced, load_calib_frames, truth_pano_from_lidar, write_corrected_copy,
+};
+use recording::file::Recording;
+use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
+use serde_json::json;
+
+#[derive(Debug, clap::Args)]
+pub struct CalibArgs {
+    /// The MCAP recording (never modified).
+    pub file: PathBuf,
+    /// Frames used, spread evenly over the recording.
+    #[arg(long, default_value_t = 20)]
+    pub frames: usize,
+    /// Start from this calibration JSON (ours or koide3's calib.json) instead of the recorded /tf_static.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Print the result as JSON (the document `--write-json` writes, plus timing and truth errors).
+    #[arg(long)]
+    pub json: bool,
+    /// Finest working width of the panorama, pixels.
+    #[arg(long, default_value_t = 2048)]
+    pub max_width: u32,
+    /// Keep the translation fixed (rotation only).
+    #[arg(long)]
+    pub rotation_only: bool,
+    /// Write the calibration JSON here.
+    #[arg(long)]
+    pub write_json: Option<PathBuf>,
+    /// Write a URDF joint snippet here.
+    #[arg(long)]
+    pub write_urdf: Option<PathBuf>,
+    /// Write a copy of the recording with the corrected /tf_static here.
+    #[arg(long)]
+    pub write_mcap: Option<PathBuf>,
+    /// Fixed frame of the robot's motion in /tf, used to de-skew scans.
+    #[arg(long, default_value = "odom")]
+    pub odom_frame: String,
+}
+
+/// De-skew, refine, then de-skew again with the refined extrinsic and polish (the motion of the LiDAR is
+/// derived from the extrinsic, so a wrong start biases the first pass slightly).
+fn run_refinement(
+    rec: &Recording,
+    index: &FrameIndex,
+    tf: &recording::tf::TfBuffer,
+    indices: &[usize],
+    init: &Isometry3,
+    args: &CalibArgs,
+) -> anyhow::Result<(RefineResult, usize)> {
+    let mut options =
+        RefineOptions { max_width: args.max_width, translation: !args.rotation_only, ..Default::default() };
+    let bar = crate::progress::bar(1, "calib");
+    let mut estimate = *init;
+    let mut result: Option<RefineResult> = None;
+    let mut evaluations = 0;
+    for pass in 0..2 {
+        let frames = load_calib_frames(rec, index, tf, indices, &estimate, &args.odom_frame)
+            .context("loading calibration frames")?;
+        if frames.is_empty() {
+            bail!("no frame of {} has both a panorama and a LiDAR scan", args.file.display());
+        }
+        if pass == 1 {
+            // Polish: start finer with smaller steps, the first pass found the basin.
+            options.coarsest_width = (options.max_width / 2).max(256);
+            options.rotation_step_px = 1.0;
+            options.translation_step_m = 0.01;
+        }
+        let r = refine(&frames, &estimate, &options, &mut |p| {
+            bar.set_length(p.evaluation_budget as u64 * 2);
+            bar.set_position((pass * p.evaluation_budget + p.evaluation.min(p.evaluation_budget)) as u64);
+            bar.set_message(format!(
+                "pass {} level {}/{} w={} cost {:.4}",
+                pass + 1,
+                p.level + 1,
+                p.levels,
+                p.width,
+                p.best_cost
+            ));
+            true
+        })?;
+        evaluations += r.evaluations;
+        estimate = r.pano_from_lidar;
+        result = Some(match result {
+            None => r,
+            Some(first) => RefineResult { initial: *init, initial_terms: first.initial_terms, ..r },
+        });
+    }
+    bar.finish_and_clear();
+    Ok((result.context("no refinement ran")?, evaluations))
+}
+
+fn pose_json(t: &Isometry3) -> serde_json::Value {
+    let (y, p, r) = t.yaw_pitch_roll();
+    json!({
+        "translation_m": t.translation.to_array(),
+        "rotation_xyzw": [t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w],
+        "yaw_pitch_roll_deg": [y.to_degrees(), p.to_degrees(), r.to_degrees()],
+    })
+}
+
+pub fn run(args: CalibArgs) -> anyhow::Result<()> {
+    if args.frames == 0 || args.frames > 2000 {
+        bail!("--frames {}: must be within 1..=2000", args.frames);
+    }
+    if !(64..=16384).contains(&args.max_width) {
+        bail!("--max-width {}: must be within 64..=16384", args.max_width);
+    }
+    let rec = Recording::open(&args.file).with_context(|| format!("opening {}", args.file.display()))?;
+    let topics = Topics::default();
+    let index = FrameIndex::build(&rec, &topics, 50_000_000).context("pairing panoramas with scans")?;
+    if index.is_empty() {
+        bail!("{} has no panorama frames", args.file.display());
+    }
+    let tf = load_transforms(&rec, &topics).context("reading /tf and /tf_static")?;
+    let indices = evenly_spaced(index.len(), args.frames);
+    // The frame names and the recorded extrinsic come from the first frame with a scan.
+    let first = indices
+        .iter()
+        .find_map(|&i| load_frame(&rec, &index, i, &tf).ok().filter(|f| f.scan.is_some()))
+        .context("no frame with a LiDAR scan")?;
+    let pano_frame =
+        if first.pano_frame_id.is_empty() { "pano".to_owned() } else { first.pano_frame_id.clone() };
+    let lidar_frame = first.scan.as_ref().map(|s| s.frame_id.clone()).unwrap_or_else(|| "livox_frame".into());
+    let recorded = first.pano_from_lidar;
+    let init = match &args.init {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            export::from_json(&text).with_context(|| format!("parsing {}", path.display()))?.parent_from_child
+        }
+        None => recorded.with_context(|| {
+            format!("no {pano_frame}_from_{lidar_frame} in /tf_static (give --init calib.json)")
+        })?,
+    };
+    let started = Instant::now();
+    let (result, evaluations) = run_refinement(&rec, &index, &tf, &indices, &init, &args)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let estimate = result.pano_from_lidar;
+    let extrinsic = Extrinsic {
+        parent_frame: pano_frame.clone(),
+        child_frame: lidar_frame.clone(),
+        parent_from_child: estimate,
+    };
+    let truth = truth_pano_from_lidar(&rec).transpose().context("reading hpano.truth")?;
+    let truth_errors = truth.map(|t| {
+        let (d0, m0) = error_deg_m(&init, &t);
+        let (d1, m1) = error_deg_m(&estimate, &t);
+        json!({"initial_deg": d0, "initial_m": m0, "final_deg": d1, "final_m": m1, "truth": pose_json(&t)})
+    });
+    let extra = json!({
+        "method": "hpano calib: NID(image grey, LiDAR intensity), hidden points culled, coarse-to-fine Nelder-Mead",
+        "source": args.file.display().to_string(),
+        "frames_used": indices.len(),
+        "initial_pano_from_lidar": pose_json(&init),
+        "cost": {
+            "initial_nid": result.initial_terms.nid, "final_nid": result.final_terms.nid,
+            "initial_edge": result.initial_terms.edge, "final_edge": result.final_terms.edge,
+        },
+    });
+    let document = export::to_json(&extrinsic, Some(&extra));
+    if let Some(path) = &args.write_json {
+        std::fs::write(path, &document).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.write_urdf {
+        std::fs::write(path, export::to_urdf_joint(&extrinsic))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.write_mcap {
+        let metadata = std::collections::BTreeMap::from([("calibration_json".to_owned(), document.clone())]);
+        write_corrected_copy(&args.file, path, &topics, &pano_frame, &lidar_frame, &estimate, metadata)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        let mut doc: serde_json::Value = serde_json::from_str(&document)?;
+        doc["seconds"] = json!(seconds);
+        doc["evaluations"] = json!(evaluations);
+        doc["levels"] = serde_json::to_value(&result.levels)?;
+        doc["static_transform_publisher"] = json!(export::to_static_transform_publisher(&extrinsic));
+        if let Some(e) = truth_errors {
+            doc["truth_error"] = e;
+        }
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    let (y, p, r) = estimate.yaw_pitch_roll();
+    let t = estimate.translation;
+    let (dd, dm) = error_deg_m(&estimate, &init);
+    println!(
+        "{pano_frame}_from_{lidar_frame} after {evaluations} evaluations on {} frames in {seconds:.1} s:",
+        indices.len()
+    );
+    println!(
+        "  yaw/pitch/roll {:.4} {:.4} {:.4} deg, xyz {:.4} {:.4} {:.4} m",
+        y.to_degrees(),
+        p.to_degrees(),
+        r.to_degrees(),
+        t.x,
+        t.y,
+        t.z
+    );
+    println!("  moved {dd:.3} deg, {:.2} cm from the start", dm * 100.0);
+    println!(
+        "  NID {:.4} -> {:.4}, edge {:.4} -> {:.4}",
+        result.initial_terms.nid, result.final_terms.nid, result.initial_terms.edge, result.final_terms.edge
+    );
+    if let Some(e) = truth_errors {
+        println!(
+            "  vs hpano.truth: start {:.3} deg {:.2} cm, end {:.3} deg {:.2} cm",
+            e["initial_deg"].as_f64().unwrap_or(f64::NAN),
+            100.0 * e["initial_m"].as_f64().unwrap_or(f64::NAN),
+            e["final_deg"].as_f64().unwrap_or(f64::NAN),
+            100.0 * e["final_m"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    println!("  {}", export::to_static_transform_publisher(&extrinsic));
+    Ok(())
+}

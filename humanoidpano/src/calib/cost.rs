@@ -1,0 +1,619 @@
+//! Alignment costs between a panorama and LiDAR points under a candidate `pano_from_lidar`: grey images and
+//! their pyramid, normalised information distance (image grey vs LiDAR intensity), depth-edge alignment and
+//! hidden-point culling. No optimiser and no I/O.
+
+use std::f32::consts::{PI, TAU};
+
+use glam::{Mat3, Vec3};
+use rayon::prelude::*;
+
+use super::{CalibError, Result};
+use crate::error::checked_area;
+use crate::fastmath::atan2_f32;
+use crate::image::{RgbImage, bilinear_taps};
+use crate::{Equirect, Isometry3, LidarPoint};
+
+/// A single-channel equirectangular image with values in [0, 1].
+#[derive(Clone, Debug, PartialEq)]
+pub struct GreyImage {
+    pub width: u32,
+    pub height: u32,
+    /// `width * height` values, row-major.
+    pub data: Vec<f32>,
+}
+
+impl GreyImage {
+    pub fn from_raw(width: u32, height: u32, data: Vec<f32>) -> Result<Self> {
+        let n = checked_area("grey image", width as usize, height as usize)?;
+        if data.len() != n {
+            return Err(crate::Error::LengthMismatch {
+                what: "grey image data",
+                expected: n,
+                actual: data.len(),
+            }
+            .into());
+        }
+        Ok(Self { width, height, data })
+    }
+
+    /// Rec. 709 luma of the sRGB bytes, in [0, 1].
+    pub fn from_rgb(rgb: &RgbImage) -> Self {
+        let data = rgb
+            .data
+            .chunks_exact(3)
+            .map(|p| (0.2126 * p[0] as f32 + 0.7152 * p[1] as f32 + 0.0722 * p[2] as f32) / 255.0)
+            .collect();
+        Self { width: rgb.width, height: rgb.height, data }
+    }
+
+    pub fn equirect(&self) -> Equirect {
+        Equirect::new(self.width, self.height)
+    }
+
+    /// Bilinear sample at continuous (u, v): columns wrap, rows clamp; 0 for non-finite input.
+    #[inline]
+    pub fn sample(&self, u: f32, v: f32) -> f32 {
+        let Some(taps) = bilinear_taps(self.width, self.height, u, v) else { return 0.0 };
+        let mut s = 0.0;
+        for (index, w) in taps {
+            s += w * self.data.get(index).copied().unwrap_or(0.0);
+        }
+        s
+    }
+
+    /// Half the size by 2 x 2 box averaging (an odd last column or row is dropped); `None` below 2 x 2.
+    pub fn half(&self) -> Option<Self> {
+        let (w, h) = (self.width as usize / 2, self.height as usize / 2);
+        if w == 0 || h == 0 {
+            return None;
+        }
+        let src_w = self.width as usize;
+        let mut data = vec![0.0f32; w * h];
+        data.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
+            let a = &self.data[2 * r * src_w..];
+            let b = &self.data[(2 * r + 1) * src_w..];
+            for (c, out) in row.iter_mut().enumerate() {
+                *out = 0.25 * (a[2 * c] + a[2 * c + 1] + b[2 * c] + b[2 * c + 1]);
+            }
+        });
+        Some(Self { width: w as u32, height: h as u32, data })
+    }
+
+    /// The image halved until its width is at most `max_width` (at least one pixel).
+    pub fn at_most(&self, max_width: u32) -> Self {
+        let mut image = self.clone();
+        while image.width > max_width.max(1) {
+            match image.half() {
+                Some(smaller) => image = smaller,
+                None => break,
+            }
+        }
+        image
+    }
+
+    /// Histogram equalisation (256 levels): every value replaced by its rank in [0, 1]. Makes the
+    /// histogram binning of NID independent of exposure.
+    pub fn equalised(&self) -> Self {
+        let level = |x: f32| ((x.clamp(0.0, 1.0) * 255.0).round() as usize).min(255);
+        let mut counts = [0usize; 256];
+        for &x in &self.data {
+            counts[level(x)] += 1;
+        }
+        let total = self.data.len().max(1) as f32;
+        let mut lut = [0.0f32; 256];
+        let mut below = 0usize;
+        for (l, &c) in counts.iter().enumerate() {
+            // Mid-rank of the level.
+            lut[l] = (below as f32 + 0.5 * c as f32) / total;
+            below += c;
+        }
+        Self {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|&x| lut[level(x)]).collect(),
+        }
+    }
+
+    /// Gradient magnitude (Sobel, columns wrap, rows clamp), divided by its 98th percentile and clamped to
+    /// [0, 1], then blurred by two 3 x 3 box passes so that the edge cost is smooth over a few pixels.
+    pub fn edge_strength(&self) -> Self {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let at = |c: isize, r: isize| {
+            let c = c.rem_euclid(w as isize) as usize;
+            let r = r.clamp(0, h as isize - 1) as usize;
+            self.data[r * w + c]
+        };
+        let mut mag = vec![0.0f32; w * h];
+        mag.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
+            let r = r as isize;
+            for (c, out) in row.iter_mut().enumerate() {
+                let c = c as isize;
+                let gx = at(c + 1, r - 1) + 2.0 * at(c + 1, r) + at(c + 1, r + 1)
+                    - at(c - 1, r - 1)
+                    - 2.0 * at(c - 1, r)
+                    - at(c - 1, r + 1);
+                let gy = at(c - 1, r + 1) + 2.0 * at(c, r + 1) + at(c + 1, r + 1)
+                    - at(c - 1, r - 1)
+                    - 2.0 * at(c, r - 1)
+                    - at(c + 1, r - 1);
+                *out = (gx * gx + gy * gy).sqrt();
+            }
+        });
+        let mut sorted: Vec<f32> = mag.iter().copied().step_by(7).collect();
+        sorted.sort_by(f32::total_cmp);
+        let p98 = sorted.get(sorted.len() * 98 / 100).copied().unwrap_or(1.0).max(1e-6);
+        for m in &mut mag {
+            *m = (*m / p98).min(1.0);
+        }
+        let mut image = Self { width: self.width, height: self.height, data: mag };
+        image = image.box3();
+        image.box3()
+    }
+
+    fn box3(&self) -> Self {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut out = vec![0.0f32; w * h];
+        out.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
+            for (c, o) in row.iter_mut().enumerate() {
+                let mut s = 0.0;
+                for dr in [-1isize, 0, 1] {
+                    let rr = (r as isize + dr).clamp(0, h as isize - 1) as usize;
+                    for dc in [w - 1, 0, 1] {
+                        s += self.data[rr * w + (c + dc) % w];
+                    }
+                }
+                *o = s / 9.0;
+            }
+        });
+        Self { width: self.width, height: self.height, data: out }
+    }
+}
+
+/// One panorama and the LiDAR points captured with it, expressed in the LiDAR frame at the panorama's
+/// capture time (de-skewed by the caller).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibFrame {
+    pub stamp_ns: u64,
+    pub grey: GreyImage,
+    pub points: Vec<LidarPoint>,
+}
+
+impl CalibFrame {
+    pub fn new(stamp_ns: u64, rgb: &RgbImage, points: Vec<LidarPoint>) -> Self {
+        Self { stamp_ns, grey: GreyImage::from_rgb(rgb), points }
+    }
+}
+
+/// Camera-side projection of one LiDAR-frame point: (u, v, range) in an equirect of `w` x `h`.
+#[inline(always)]
+fn project(m: &Mat3, t: Vec3, p: Vec3, w: f32, h: f32) -> (f32, f32, f32) {
+    let q = *m * p + t;
+    let horizontal = (q.x * q.x + q.y * q.y).sqrt();
+    let phi = atan2_f32(q.y, q.x);
+    let lat = atan2_f32(q.z, horizontal);
+    let u_raw = w * (0.5 - phi * (1.0 / TAU));
+    let u = if u_raw >= w { u_raw - w } else { u_raw };
+    (u, h * (0.5 - lat * (1.0 / PI)), q.length())
+}
+
+fn split(pano_from_lidar: &Isometry3) -> (Mat3, Vec3) {
+    (pano_from_lidar.rotation_matrix().as_mat3(), pano_from_lidar.translation.as_vec3())
+}
+
+/// Which points the camera is taken to see and which lie on a depth discontinuity, judged on a z-buffer of
+/// `grid_width` x `grid_width / 2` cells seen from the camera at `pano_from_lidar`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Visibility {
+    /// Not occluded by a nearer point in the 3 x 3 neighbourhood (relative margin `occlusion_ratio`).
+    pub visible: Vec<bool>,
+    /// Visible and in front of a clearly farther neighbour: the near side of a depth edge.
+    pub depth_edge: Vec<bool>,
+}
+
+/// Hidden-point culling and depth-edge detection. The LiDAR sits below the camera, so near an object's
+/// outline it sees background the camera cannot: such a point has a neighbour (seen from the camera) much
+/// nearer than itself. `occlusion_ratio` 0.8 hides a point with a neighbour nearer than 0.8 x its range
+/// minus 5 cm; smooth slanted surfaces (a floor at grazing angle) stay visible.
+pub fn visibility(
+    points: &[LidarPoint],
+    pano_from_lidar: &Isometry3,
+    grid_width: u32,
+    occlusion_ratio: f32,
+) -> Visibility {
+    let gw = grid_width.max(4) as usize;
+    let gh = gw / 2;
+    let (m, t) = split(pano_from_lidar);
+    let cells: Vec<(usize, f32)> = points
+        .iter()
+        .map(|p| {
+            let (u, v, r) = project(&m, t, p.position, gw as f32, gh as f32);
+            let c = (u as usize).min(gw - 1);
+            let row = (v.max(0.0) as usize).min(gh - 1);
+            (row * gw + c, r)
+        })
+        .collect();
+    let mut nearest = vec![f32::INFINITY; gw * gh];
+    let mut farthest = vec![0.0f32; gw * gh];
+    for &(cell, r) in &cells {
+        if r.is_finite() && r > 0.0 {
+            nearest[cell] = nearest[cell].min(r);
+            farthest[cell] = farthest[cell].max(r);
+        }
+    }
+    let mut visible = Vec::with_capacity(points.len());
+    let mut depth_edge = Vec::with_capacity(points.len());
+    for &(cell, r) in &cells {
+        let (row, col) = (cell / gw, cell % gw);
+        let (mut near, mut far) = (f32::INFINITY, 0.0f32);
+        for dr in [-1isize, 0, 1] {
+            let rr = row as isize + dr;
+            if rr < 0 || rr >= gh as isize {
+                continue;
+            }
+            for dc in [gw - 1, 0, 1] {
+                let k = rr as usize * gw + (col + dc) % gw;
+                near = near.min(nearest[k]);
+                far = far.max(farthest[k]);
+            }
+        }
+        let seen = r.is_finite() && r > 0.0 && near >= occlusion_ratio * r - 0.05;
+        visible.push(seen);
+        depth_edge.push(seen && far * occlusion_ratio - 0.05 > r);
+    }
+    Visibility { visible, depth_edge }
+}
+
+/// Quantile bin edges of `values` for `bins` equally populated bins (`bins - 1` edges).
+pub fn quantile_edges(values: &[f32], bins: usize) -> Vec<f32> {
+    let mut sorted: Vec<f32> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    sorted.sort_by(f32::total_cmp);
+    if sorted.is_empty() || bins < 2 {
+        return Vec::new();
+    }
+    (1..bins).map(|k| sorted[(k * sorted.len() / bins).min(sorted.len() - 1)]).collect()
+}
+
+/// One frame prepared for repeated cost evaluation at one pyramid level.
+#[derive(Clone, Debug)]
+struct PreparedFrame {
+    grey: GreyImage,
+    edges: GreyImage,
+    positions: Vec<Vec3>,
+    intensity_bins: Vec<u8>,
+    /// Indices into `positions` of the depth-edge points.
+    edge_points: Vec<u32>,
+}
+
+/// How the alignment cost is built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CostOptions {
+    /// Histogram bins per axis of the NID joint histogram.
+    pub bins: usize,
+    /// Weight of the depth-edge term (0: NID only, the default). Off by default because it is biased:
+    /// the LiDAR sits below the camera, so the near-side edge points it finds lie just inside an outline
+    /// and pull the estimate (measured on synthetic walks: minimum 1 deg / 6 cm off the truth).
+    pub edge_weight: f64,
+    /// Points used per frame at most (evenly subsampled).
+    pub max_points_per_frame: usize,
+    /// Cull points the camera cannot see (see [`visibility`]).
+    pub cull_hidden: bool,
+    pub occlusion_ratio: f32,
+    /// Points nearer to the LiDAR than this are dropped (the robot's own body).
+    pub min_range_m: f32,
+    pub max_range_m: f32,
+}
+
+impl Default for CostOptions {
+    fn default() -> Self {
+        Self {
+            bins: 16,
+            edge_weight: 0.0,
+            max_points_per_frame: 20_000,
+            cull_hidden: true,
+            occlusion_ratio: 0.8,
+            min_range_m: 0.3,
+            max_range_m: 30.0,
+        }
+    }
+}
+
+/// The two terms of the cost for one extrinsic.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CostTerms {
+    /// Normalised information distance in [0, 1] (0: image grey determines LiDAR intensity).
+    pub nid: f64,
+    /// 1 - mean edge strength under the depth-edge points, in [0, 1] (0: every depth edge on an image edge).
+    pub edge: f64,
+    /// Points that landed in the histogram.
+    pub points: usize,
+}
+
+/// The alignment cost of a set of frames at one image resolution.
+#[derive(Clone, Debug)]
+pub struct AlignmentCost {
+    frames: Vec<PreparedFrame>,
+    options: CostOptions,
+    equirect: Equirect,
+}
+
+impl AlignmentCost {
+    /// Prepares `frames` at a working width of at most `max_width` pixels. Culling and depth edges are
+    /// judged once at `reference` (the current estimate); they change little within a refinement step.
+    pub fn new(
+        frames: &[CalibFrame],
+        reference: &Isometry3,
+        max_width: u32,
+        options: CostOptions,
+    ) -> Result<Self> {
+        if options.bins < 2 || options.bins > 256 {
+            return Err(CalibError::InvalidOption {
+                name: "bins",
+                value: options.bins.to_string(),
+                reason: "must be 2 ..= 256",
+            });
+        }
+        if !(options.min_range_m >= 0.0 && options.max_range_m > options.min_range_m) {
+            return Err(CalibError::InvalidOption {
+                name: "max_range_m",
+                value: options.max_range_m.to_string(),
+                reason: "must exceed min_range_m >= 0",
+            });
+        }
+        if frames.is_empty() {
+            return Err(CalibError::Nothing { what: "frames" });
+        }
+        // Range gate and subsampling first; intensity bins are global over all frames.
+        let kept: Vec<Vec<LidarPoint>> = frames
+            .iter()
+            .map(|f| {
+                let usable: Vec<LidarPoint> = f
+                    .points
+                    .iter()
+                    .filter(|p| {
+                        let r = p.position.length();
+                        r.is_finite() && r >= options.min_range_m && r <= options.max_range_m
+                    })
+                    .copied()
+                    .collect();
+                let stride = usable.len().div_ceil(options.max_points_per_frame.max(1)).max(1);
+                usable.into_iter().step_by(stride).collect()
+            })
+            .collect();
+        let intensities: Vec<f32> = kept.iter().flatten().map(|p| p.intensity).step_by(3).collect();
+        let edges = quantile_edges(&intensities, options.bins);
+        let prepared: Vec<PreparedFrame> = frames
+            .par_iter()
+            .zip(kept)
+            .map(|(frame, points)| {
+                let grey_raw = frame.grey.at_most(max_width);
+                let grid = (grey_raw.width / 4).clamp(64, 512);
+                let vis = if options.cull_hidden {
+                    visibility(&points, reference, grid, options.occlusion_ratio)
+                } else {
+                    Visibility { visible: vec![true; points.len()], depth_edge: vec![false; points.len()] }
+                };
+                let mut positions = Vec::with_capacity(points.len());
+                let mut intensity_bins = Vec::with_capacity(points.len());
+                let mut edge_points = Vec::new();
+                for (k, p) in points.iter().enumerate() {
+                    if !vis.visible[k] {
+                        continue;
+                    }
+                    if vis.depth_edge[k] {
+                        edge_points.push(positions.len() as u32);
+                    }
+                    positions.push(p.position);
+                    intensity_bins.push(edges.partition_point(|&e| e <= p.intensity) as u8);
+                }
+                PreparedFrame {
+                    edges: if options.edge_weight > 0.0 {
+                        grey_raw.edge_strength()
+                    } else {
+                        grey_raw.clone()
+                    },
+                    grey: grey_raw.equalised(),
+                    positions,
+                    intensity_bins,
+                    edge_points,
+                }
+            })
+            .collect();
+        let points: usize = prepared.iter().map(|f| f.positions.len()).sum();
+        if points == 0 {
+            return Err(CalibError::Nothing { what: "LiDAR points in range" });
+        }
+        let equirect = prepared[0].grey.equirect();
+        Ok(Self { frames: prepared, options, equirect })
+    }
+
+    /// The working resolution.
+    pub fn equirect(&self) -> Equirect {
+        self.equirect
+    }
+
+    pub fn options(&self) -> CostOptions {
+        self.options
+    }
+
+    /// Points used (after range gate, subsampling and culling).
+    pub fn point_count(&self) -> usize {
+        self.frames.iter().map(|f| f.positions.len()).sum()
+    }
+
+    pub fn edge_point_count(&self) -> usize {
+        self.frames.iter().map(|f| f.edge_points.len()).sum()
+    }
+
+    /// The scalar cost `nid + edge_weight * edge` minimised by the refinement.
+    pub fn cost(&self, pano_from_lidar: &Isometry3) -> f64 {
+        let terms = self.terms(pano_from_lidar);
+        terms.nid + self.options.edge_weight * terms.edge
+    }
+
+    /// Both terms over all frames (one joint histogram for all of them).
+    pub fn terms(&self, pano_from_lidar: &Isometry3) -> CostTerms {
+        let bins = self.options.bins;
+        let (hist, edge_sum, edge_n) = self
+            .frames
+            .par_iter()
+            .map(|f| frame_statistics(f, pano_from_lidar, bins, self.options.edge_weight > 0.0))
+            .reduce(
+                || (vec![0.0; bins * bins], 0.0, 0usize),
+                |(mut h, s, n), (h2, s2, n2)| {
+                    h.iter_mut().zip(&h2).for_each(|(a, b)| *a += b);
+                    (h, s + s2, n + n2)
+                },
+            );
+        let points = hist.iter().sum::<f64>().round() as usize;
+        CostTerms {
+            nid: nid(&hist, bins),
+            edge: if edge_n > 0 { 1.0 - edge_sum / edge_n as f64 } else { 1.0 },
+            points,
+        }
+    }
+
+    /// Per-frame terms (for drift plots): one histogram per frame.
+    pub fn frame_terms(&self, pano_from_lidar: &Isometry3) -> Vec<CostTerms> {
+        let bins = self.options.bins;
+        self.frames
+            .par_iter()
+            .map(|f| {
+                let (hist, s, n) = frame_statistics(f, pano_from_lidar, bins, true);
+                CostTerms {
+                    nid: nid(&hist, bins),
+                    edge: if n > 0 { 1.0 - s / n as f64 } else { 1.0 },
+                    points: f.positions.len(),
+                }
+            })
+            .collect()
+    }
+}
+
+/// Joint histogram (LiDAR intensity bin x image grey, soft-binned) and the edge sum of one frame.
+fn frame_statistics(
+    frame: &PreparedFrame,
+    pano_from_lidar: &Isometry3,
+    bins: usize,
+    with_edges: bool,
+) -> (Vec<f64>, f64, usize) {
+    let (m, t) = split(pano_from_lidar);
+    let (w, h) = (frame.grey.width as f32, frame.grey.height as f32);
+    let mut hist = vec![0.0f32; bins * bins];
+    let top = (bins - 1) as f32;
+    for (p, &ib) in frame.positions.iter().zip(&frame.intensity_bins) {
+        let (u, v, _) = project(&m, t, *p, w, h);
+        let g = frame.grey.sample(u, v).clamp(0.0, 1.0) * top;
+        let g0 = (g as usize).min(bins - 2);
+        let f = g - g0 as f32;
+        let row = ib as usize * bins;
+        if let Some(cells) = hist.get_mut(row + g0..row + g0 + 2) {
+            cells[0] += 1.0 - f;
+            cells[1] += f;
+        }
+    }
+    let mut edge_sum = 0.0f64;
+    if with_edges {
+        for &k in &frame.edge_points {
+            if let Some(p) = frame.positions.get(k as usize) {
+                let (u, v, _) = project(&m, t, *p, w, h);
+                edge_sum += frame.edges.sample(u, v) as f64;
+            }
+        }
+    }
+    let n = if with_edges { frame.edge_points.len() } else { 0 };
+    (hist.into_iter().map(f64::from).collect(), edge_sum, n)
+}
+
+/// Normalised information distance of a `bins` x `bins` joint histogram: (H(X,Y) - I(X;Y)) / H(X,Y).
+pub fn nid(hist: &[f64], bins: usize) -> f64 {
+    let total: f64 = hist.iter().sum();
+    if total.is_nan() || total <= 0.0 || hist.len() != bins * bins {
+        return 1.0;
+    }
+    let plogp = |c: f64| {
+        if c > 0.0 {
+            let p = c / total;
+            -p * p.ln()
+        } else {
+            0.0
+        }
+    };
+    let joint: f64 = hist.iter().map(|&c| plogp(c)).sum();
+    let hx: f64 = (0..bins).map(|r| plogp(hist[r * bins..(r + 1) * bins].iter().sum())).sum();
+    let hy: f64 = (0..bins).map(|c| plogp((0..bins).map(|r| hist[r * bins + c]).sum())).sum();
+    if joint <= 0.0 {
+        return 0.0;
+    }
+    let mi = hx + hy - joint;
+    ((joint - mi) / joint).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+
+    #[test]
+    fn nid_is_zero_for_dependence_and_one_for_independence() {
+        // Diagonal: Y determined by X.
+        let mut diag = vec![0.0; 16];
+        for k in 0..4 {
+            diag[k * 4 + k] = 10.0;
+        }
+        assert!(nid(&diag, 4).abs() < 1e-12);
+        // Product of marginals: independent.
+        let uniform = vec![1.0; 16];
+        assert!((nid(&uniform, 4) - 1.0).abs() < 1e-12);
+        assert_eq!(nid(&[0.0; 16], 4), 1.0);
+        assert_eq!(nid(&[1.0; 3], 4), 1.0);
+    }
+
+    #[test]
+    fn pyramid_equalisation_and_edges() {
+        let data: Vec<f32> = (0..64 * 32).map(|k| ((k % 64) as f32 / 63.0).powi(2)).collect();
+        let g = GreyImage::from_raw(64, 32, data).unwrap();
+        let half = g.half().unwrap();
+        assert_eq!((half.width, half.height), (32, 16));
+        assert!((half.data[0] - 0.25 * (0.0 + 2.0 * (1.0f32 / 63.0).powi(2))).abs() < 1e-6);
+        assert_eq!(g.at_most(16).width, 16);
+        let eq = g.equalised();
+        // Monotone in the input and spread over [0, 1].
+        assert!(eq.data[1] >= eq.data[0] && eq.data[63] > 0.95 && eq.data[0] < 0.05);
+        // A vertical step: the edge image peaks at the step (and at the wrap seam).
+        let step: Vec<f32> = (0..64 * 32).map(|k| if (k % 64) < 32 { 0.0 } else { 1.0 }).collect();
+        let e = GreyImage::from_raw(64, 32, step).unwrap().edge_strength();
+        let row = &e.data[16 * 64..17 * 64];
+        assert!(row[32] > 0.5 && row[31] > 0.5 && row[16] == 0.0, "{row:?}");
+        assert!(GreyImage::from_raw(4, 4, vec![0.0; 3]).is_err());
+    }
+
+    #[test]
+    fn a_point_behind_a_nearer_one_is_hidden_and_the_near_one_is_an_edge() {
+        let p = |x: f32, y: f32, z: f32| LidarPoint { position: Vec3::new(x, y, z), ..Default::default() };
+        // A near point and a far point along almost the same ray from the camera, plus a far lone point.
+        let points = [p(1.0, 0.0, 0.0), p(4.0, 0.01, 0.0), p(-4.0, 0.0, 0.0)];
+        let vis = visibility(&points, &Isometry3::from_translation(DVec3::new(0.0, 0.0, 0.0)), 64, 0.8);
+        assert_eq!(vis.visible, [true, false, true]);
+        assert_eq!(vis.depth_edge, [true, false, false]);
+    }
+
+    #[test]
+    fn bad_options_and_empty_input_are_errors() {
+        let frame = CalibFrame {
+            stamp_ns: 0,
+            grey: GreyImage::from_raw(8, 4, vec![0.5; 32]).unwrap(),
+            points: vec![LidarPoint { position: Vec3::new(100.0, 0.0, 0.0), ..Default::default() }],
+        };
+        let id = Isometry3::IDENTITY;
+        assert!(matches!(
+            AlignmentCost::new(&[], &id, 8, CostOptions::default()),
+            Err(CalibError::Nothing { .. })
+        ));
+        assert!(matches!(
+            AlignmentCost::new(std::slice::from_ref(&frame), &id, 8, CostOptions::default()),
+            Err(CalibError::Nothing { .. })
+        ));
+        let bad = CostOptions { bins: 1, ..Default::default() };
+        assert!(matches!(AlignmentCost::new(&[frame], &id, 8, bad), Err(CalibError::InvalidOption { .. })));
+    }
+}
