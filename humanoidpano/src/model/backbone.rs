@@ -362,14 +362,14 @@ impl MixVisionTransformer {
 #[derive(Clone, Debug)]
 pub enum Backbone {
     TinyCnn(TinyCnn),
-    Mit(MixVisionTransformer),
+    Mit(Box<MixVisionTransformer>),
 }
 
 impl Backbone {
     pub fn new(cfg: &BackboneConfig, vb: VarBuilder) -> candle_core::Result<Self> {
         Ok(match cfg {
             BackboneConfig::TinyCnn(c) => Self::TinyCnn(TinyCnn::new(c, vb)?),
-            BackboneConfig::Mit(c) => Self::Mit(MixVisionTransformer::new(c, vb)?),
+            BackboneConfig::Mit(c) => Self::Mit(Box::new(MixVisionTransformer::new(c, vb)?)),
         })
     }
 

@@ -57,7 +57,7 @@ impl TraceSelection {
                 (0..queries.len())
                     .filter(|&i| {
                         let c = queries.cells[i] as usize;
-                        (c / cols) % n == 0 && (c % cols) % n == 0
+                        (c / cols).is_multiple_of(n) && (c % cols).is_multiple_of(n)
                     })
                     .collect()
             }

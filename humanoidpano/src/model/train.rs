@@ -137,8 +137,11 @@ pub fn trainable_vars(varmap: &VarMap) -> Vec<candle_core::Var> {
     named.into_iter().map(|(_, v)| v.clone()).collect()
 }
 
+/// Per batch element: class ids (row-major cells) and the max softmax probability per cell.
+pub type Predictions = (Vec<Vec<u8>>, Vec<Vec<f32>>);
+
 /// Per-cell argmax `[B, R, C]` (u8 class ids) and max softmax probability of logits `[B, L, R, C]`.
-pub fn predict(logits: &Tensor) -> candle_core::Result<(Vec<Vec<u8>>, Vec<Vec<f32>>)> {
+pub fn predict(logits: &Tensor) -> candle_core::Result<Predictions> {
     let probs = candle_nn::ops::softmax(logits, 1)?;
     let ids = probs.argmax(1)?.to_dtype(DType::U32)?.flatten_from(1)?.to_vec2::<u32>()?;
     let conf = probs.max(1)?.flatten_from(1)?.to_vec2::<f32>()?;
