@@ -29,6 +29,8 @@ mod op {
     pub const MESSAGE_INDEX: u8 = 0x07;
     pub const ATTACHMENT: u8 = 0x09;
     pub const METADATA: u8 = 0x0C;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const STATISTICS: u8 = 0x0B;
     pub const DATA_END: u8 = 0x0F;
 }
 
@@ -37,7 +39,7 @@ const RECORD_PREFIX: usize = 9;
 /// channel_id u16, sequence u32, log_time u64, publish_time u64.
 const MESSAGE_HEADER: usize = 22;
 /// A chunk larger than this when decompressed is refused rather than allocated.
-const MAX_CHUNK_BYTES: u64 = 4 << 30;
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// Decompressed chunks kept for re-reads (playback reads neighbouring messages of one chunk).
 const CHUNK_CACHE_BYTES: usize = 256 << 20;
 
@@ -468,6 +470,84 @@ fn read_record(buf: &[u8], offset: u64) -> Result<Option<(u8, &[u8])>> {
     Ok(buf.get(body_start..body_end).map(|body| (opcode, body)))
 }
 
+/// `mcap::parse_record` after checking that every length prefix of the record fits inside it: the parser
+/// reserves a prefix's length before reading, so a corrupt length would otherwise allocate gigabytes.
+/// Only the record types we parse are accepted.
+fn parse_checked(opcode: u8, body: &[u8]) -> std::result::Result<Record<'_>, String> {
+    struct Cursor<'b> {
+        body: &'b [u8],
+        at: usize,
+    }
+    impl Cursor<'_> {
+        fn skip(&mut self, n: usize) -> std::result::Result<(), String> {
+            match self.at.checked_add(n) {
+                Some(end) if end <= self.body.len() => {
+                    self.at = end;
+                    Ok(())
+                }
+                _ => Err(format!("field at byte {} runs past the record", self.at)),
+            }
+        }
+        fn prefixed(&mut self) -> std::result::Result<usize, String> {
+            let start = self.at;
+            self.skip(4)?;
+            let len = u32::from_le_bytes(self.body[start..start + 4].try_into().expect("4 bytes")) as usize;
+            self.skip(len)?;
+            Ok(len)
+        }
+        fn string_map(&mut self) -> std::result::Result<(), String> {
+            let start = self.at + 4;
+            let len = self.prefixed()?;
+            let mut inner = Cursor { body: &self.body[start..start + len], at: 0 };
+            while inner.at < len {
+                inner.prefixed()?;
+                inner.prefixed()?;
+            }
+            Ok(())
+        }
+    }
+    let mut c = Cursor { body, at: 0 };
+    match opcode {
+        op::HEADER => {
+            c.prefixed()?;
+            c.prefixed()?;
+        }
+        op::SCHEMA => {
+            c.skip(2)?;
+            c.prefixed()?;
+            c.prefixed()?;
+            c.prefixed()?;
+        }
+        op::CHANNEL => {
+            c.skip(4)?;
+            c.prefixed()?;
+            c.prefixed()?;
+            c.string_map()?;
+        }
+        op::METADATA => {
+            c.prefixed()?;
+            c.string_map()?;
+        }
+        op::CHUNK_INDEX => {
+            c.skip(32)?;
+            if c.prefixed()? % 10 != 0 {
+                return Err("chunk index offsets map has a partial entry".into());
+            }
+            c.skip(8)?;
+            c.prefixed()?;
+            c.skip(16)?;
+        }
+        op::STATISTICS => {
+            c.skip(42)?;
+            if c.prefixed()? % 10 != 0 {
+                return Err("statistics channel counts map has a partial entry".into());
+            }
+        }
+        other => return Err(format!("record type {other:#04x} is not parsed here")),
+    }
+    mcap::parse_record(opcode, body).map_err(|err| err.to_string())
+}
+
 fn parse_message_header(body: &[u8], offset: u64) -> Result<records::MessageHeader> {
     if body.len() < MESSAGE_HEADER {
         return Err(Error::CorruptRecord {
@@ -523,12 +603,22 @@ fn decompress_chunk(file: &[u8], loc: &ChunkLoc) -> Result<Vec<u8>> {
         return Err(corrupt(format!("chunk claims {} uncompressed bytes", loc.uncompressed_size)));
     }
     let size = loc.uncompressed_size as usize;
+    // Grow the output as data really decompresses: a corrupt header must not reserve gigabytes up front.
+    let mut out = Vec::with_capacity(match loc.compression.as_str() {
+        "" => 0,
+        _ => size.min(data.len().saturating_mul(16).saturating_add(1 << 16)),
+    });
     let records = match loc.compression.as_str() {
         "" => data.to_vec(),
-        "zstd" => zstd::bulk::decompress(data, size).map_err(|err| corrupt(format!("zstd: {err}")))?,
+        "zstd" => {
+            use std::io::Read as _;
+            zstd::stream::read::Decoder::new(data)
+                .and_then(|decoder| decoder.take(size as u64 + 1).read_to_end(&mut out))
+                .map_err(|err| corrupt(format!("zstd: {err}")))?;
+            out
+        }
         "lz4" => {
             use std::io::Read as _;
-            let mut out = Vec::with_capacity(size);
             lz4::Decoder::new(data)
                 .and_then(|decoder| decoder.take(size as u64 + 1).read_to_end(&mut out))
                 .map_err(|err| corrupt(format!("lz4: {err}")))?;
@@ -640,7 +730,7 @@ impl IndexBuilder<'_> {
                 self.damage(Damage::BadSummary { reason: format!("summary record at {offset} overruns") })?;
                 return Ok(false);
             };
-            let record = match mcap::parse_record(opcode, body) {
+            let record = match parse_checked(opcode, body) {
                 Ok(record) => record,
                 Err(err) => {
                     self.damage(Damage::BadSummary { reason: format!("record at {offset}: {err}") })?;
@@ -694,7 +784,7 @@ impl IndexBuilder<'_> {
         while offset < data_end {
             let Some((opcode, body)) = read_record(self.bytes, offset)? else { break };
             match opcode {
-                op::HEADER | op::METADATA => match mcap::parse_record(opcode, body) {
+                op::HEADER | op::METADATA => match parse_checked(opcode, body) {
                     Ok(Record::Header(header)) => {
                         self.report.profile = header.profile;
                         self.report.library = header.library;
@@ -777,7 +867,7 @@ impl IndexBuilder<'_> {
     }
 
     fn add_definition(&mut self, opcode: u8, body: &[u8], offset: u64) -> Result<()> {
-        match mcap::parse_record(opcode, body) {
+        match parse_checked(opcode, body) {
             Ok(Record::Schema { header, data }) => self.add_schema(header, &data),
             Ok(Record::Channel(channel)) => self.add_channel(channel),
             Ok(_) => {}
@@ -800,29 +890,27 @@ impl IndexBuilder<'_> {
             let Some((opcode, body)) = read_record(bytes, offset)? else { break };
             let next = offset + (RECORD_PREFIX + body.len()) as u64;
             let step = match opcode {
-                op::HEADER | op::METADATA | op::SCHEMA | op::CHANNEL => {
-                    match mcap::parse_record(opcode, body) {
-                        Ok(Record::Header(header)) => {
-                            self.report.profile = header.profile;
-                            self.report.library = header.library;
-                            Ok(())
-                        }
-                        Ok(Record::Metadata(metadata)) => {
-                            self.metadata.push(metadata);
-                            Ok(())
-                        }
-                        Ok(Record::Schema { header, data }) => {
-                            self.add_schema(header, &data);
-                            Ok(())
-                        }
-                        Ok(Record::Channel(channel)) => {
-                            self.add_channel(channel);
-                            Ok(())
-                        }
-                        Ok(_) => Ok(()),
-                        Err(err) => Err(err.to_string()),
+                op::HEADER | op::METADATA | op::SCHEMA | op::CHANNEL => match parse_checked(opcode, body) {
+                    Ok(Record::Header(header)) => {
+                        self.report.profile = header.profile;
+                        self.report.library = header.library;
+                        Ok(())
                     }
-                }
+                    Ok(Record::Metadata(metadata)) => {
+                        self.metadata.push(metadata);
+                        Ok(())
+                    }
+                    Ok(Record::Schema { header, data }) => {
+                        self.add_schema(header, &data);
+                        Ok(())
+                    }
+                    Ok(Record::Channel(channel)) => {
+                        self.add_channel(channel);
+                        Ok(())
+                    }
+                    Ok(_) => Ok(()),
+                    Err(err) => Err(err.to_string()),
+                },
                 op::MESSAGE => parse_message_header(body, offset)
                     .map(|header| {
                         self.add_message(header.channel_id, header.log_time, Location::File { offset })

@@ -360,13 +360,8 @@ pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: 
 pub fn load_scan(recording: &Recording, message: &MessageRef) -> Result<LidarScan> {
     let raw = recording.read(message)?;
     match decode(&raw)? {
-        Decoded::PointCloud2(cloud) => {
-            let mut scan = pointcloud::scan_from_cloud(&cloud)?;
-            if cloud.pose != Isometry3::IDENTITY {
-                pointcloud::apply_pose(&mut scan, &cloud.pose);
-            }
-            Ok(scan)
-        }
+        // `scan_from_cloud` applies a Foxglove cloud's pose itself.
+        Decoded::PointCloud2(cloud) => pointcloud::scan_from_cloud(&cloud),
         Decoded::LivoxCustom(msg) => Ok(pointcloud::scan_from_livox(&msg)),
         other => Err(Error::InvalidValue {
             what: "LiDAR topic".into(),
