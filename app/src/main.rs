@@ -7,8 +7,8 @@ mod infer;
 mod info;
 mod progress;
 mod synth;
-mod view;
 mod train;
+mod view;
 
 use clap::{Parser, Subcommand};
 
