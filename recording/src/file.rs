@@ -530,7 +530,7 @@ fn parse_checked(opcode: u8, body: &[u8]) -> std::result::Result<Record<'_>, Str
         }
         op::CHUNK_INDEX => {
             c.skip(32)?;
-            if c.prefixed()? % 10 != 0 {
+            if !c.prefixed()?.is_multiple_of(10) {
                 return Err("chunk index offsets map has a partial entry".into());
             }
             c.skip(8)?;
@@ -539,7 +539,7 @@ fn parse_checked(opcode: u8, body: &[u8]) -> std::result::Result<Record<'_>, Str
         }
         op::STATISTICS => {
             c.skip(42)?;
-            if c.prefixed()? % 10 != 0 {
+            if !c.prefixed()?.is_multiple_of(10) {
                 return Err("statistics channel counts map has a partial entry".into());
             }
         }
@@ -826,7 +826,7 @@ impl IndexBuilder<'_> {
             let len = u32::from_le_bytes(body[2..6].try_into().expect("4 bytes")) as usize;
             let entries =
                 body.get(6..6 + len).ok_or_else(|| format!("message index at {offset} overruns"))?;
-            if len % 16 != 0 {
+            if !len.is_multiple_of(16) {
                 return Err(format!("message index at {offset} has a partial entry"));
             }
             for entry in entries.chunks_exact(16) {
