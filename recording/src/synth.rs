@@ -53,7 +53,7 @@ impl Default for RecordOptions {
 impl RecordOptions {
     pub fn validate(&self) -> Result<()> {
         let bad = |what: &str, value: String| Err(Error::InvalidValue { what: what.to_owned(), value });
-        if self.pano_width < 16 || self.pano_width > MAX_PANO_WIDTH || self.pano_width % 2 != 0 {
+        if self.pano_width < 16 || self.pano_width > MAX_PANO_WIDTH || !self.pano_width.is_multiple_of(2) {
             return bad("panorama width (even, 16 ..= 8192)", self.pano_width.to_string());
         }
         if !(1..=100).contains(&self.jpeg_quality) {
@@ -88,7 +88,7 @@ pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
     let v: Vec<f64> = serde_json::from_str(text).map_err(|_| bad())?;
     let [qx, qy, qz, qw, tx, ty, tz] = v[..] else { return Err(bad()) };
     let q = glam::DQuat::from_xyzw(qx, qy, qz, qw);
-    if !(q.is_finite() && q.length() > 0.5) || !(tx.is_finite() && ty.is_finite() && tz.is_finite()) {
+    if !(q.is_finite() && q.length() > 0.5 && tx.is_finite() && ty.is_finite() && tz.is_finite()) {
         return Err(bad());
     }
     Ok(Isometry3::new(q, glam::DVec3::new(tx, ty, tz)))
