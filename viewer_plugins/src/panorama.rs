@@ -283,7 +283,7 @@ impl PanoramaPlugin {
         let s = &mut self.settings;
         ui.horizontal_wrapped(|ui| {
             ui.checkbox(&mut s.show_points, "LiDAR");
-            egui::ComboBox::from_id_salt("pano_color_by")
+            egui::ComboBox::new("pano_color_by", "colour")
                 .selected_text(match s.color_by {
                     ColorBy::Range => "range",
                     ColorBy::Intensity => "intensity",

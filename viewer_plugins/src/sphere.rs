@@ -229,10 +229,10 @@ impl ViewerPlugin for SpherePlugin {
             ui.checkbox(&mut s.show_grid, "grid");
             ui.checkbox(&mut s.show_sda, "SDA");
             ui.checkbox(&mut s.show_field, "all offsets");
-            egui::ComboBox::from_id_salt("sphere_weight")
+            egui::ComboBox::new("sphere_weight", "weight")
                 .selected_text(match s.weight_style {
-                    WeightStyle::Size => "weight: size",
-                    WeightStyle::Shade => "weight: shade",
+                    WeightStyle::Size => "size",
+                    WeightStyle::Shade => "shade",
                 })
                 .show_ui(ui, |ui| {
                     ui.selectable_value(&mut s.weight_style, WeightStyle::Size, "weight: size");

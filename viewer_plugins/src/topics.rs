@@ -173,8 +173,8 @@ impl ViewerPlugin for TopicsPlugin {
 
     fn ui(&mut self, ui: &mut Ui, ctx: &mut ViewerContext<'_>) {
         ui.horizontal(|ui| {
-            ui.label("filter");
-            ui.text_edit_singleline(&mut self.settings.filter);
+            let label = ui.label("filter");
+            ui.text_edit_singleline(&mut self.settings.filter).labelled_by(label.id);
         });
         let d = prepare(ctx.recording, &self.settings);
         if d.lines.is_empty() {

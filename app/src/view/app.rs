@@ -104,6 +104,8 @@ pub struct ViewerApp {
     startup: Startup,
     screenshot: Arc<Mutex<ScreenshotState>>,
     frames_shown: u32,
+    /// File > Export to Rerun (background export with progress and cancel).
+    export: crate::export::ExportDialog,
 }
 
 #[derive(Debug, Default, PartialEq)]
@@ -152,6 +154,7 @@ impl ViewerApp {
             startup: startup.clone(),
             screenshot: Arc::default(),
             frames_shown: 0,
+            export: Default::default(),
         };
         if let Some(path) = startup.file {
             app.open(&cc.egui_ctx, path);
@@ -185,6 +188,7 @@ impl ViewerApp {
                     match *result {
                         Ok(opened) => {
                             self.remember_recent(&path);
+                            self.export.set_recording(&path, opened.recording.clone());
                             let wake_ctx = ctx.clone();
                             let wake: Arc<dyn Fn() + Send + Sync> =
                                 Arc::new(move || wake_ctx.request_repaint());
@@ -309,6 +313,7 @@ impl ViewerApp {
                         }
                     }
                 });
+                self.export.menu_button(ui);
                 if ui.button("Quit").clicked() {
                     ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
                 }
@@ -584,6 +589,7 @@ impl eframe::App for ViewerApp {
         }
         self.plugins_ui(ui);
         self.open_dialog(ui.ctx());
+        self.export.show(ui.ctx());
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(index);
         }

@@ -104,7 +104,7 @@ pub fn ui(
         if ui.button(">|").on_hover_text("last frame (End)").clicked() {
             seek = Some(last);
         }
-        egui::ComboBox::from_id_salt("speed")
+        egui::ComboBox::new("speed", "speed")
             .selected_text(format!("{}x", playback.speed))
             .width(60.0)
             .show_ui(ui, |ui| {
