@@ -213,7 +213,9 @@ fn lidar_points_lie_on_scene_surfaces_within_the_noise() -> Result<()> {
             ensure!((0..100_000_000).contains(&p.time_offset_ns), "time offset {}", p.time_offset_ns);
             let d = p.position;
             let elevation = d.z.atan2(d.truncate().length()).to_degrees();
-            ensure!((-7.001..=52.001).contains(&elevation), "elevation {elevation}");
+            // Points are reported in whole mm, which moves their direction by up to 0.87 mm / range.
+            let slack = (0.00087 / d.length()).to_degrees() + 1e-3;
+            ensure!((-7.0 - slack..=52.0 + slack).contains(&elevation), "elevation {elevation}");
             let t = scan.stamp_ns + p.time_offset_ns as u64;
             let pose = f.world.odom_from_lidar(t);
             let world_point = pose.transform_point(d.as_dvec3()).as_vec3();
@@ -226,11 +228,16 @@ fn lidar_points_lie_on_scene_surfaces_within_the_noise() -> Result<()> {
             let hit = f.world.scene.cast(&ray, 1e-4, 50.0).context("point without a surface")?;
             residuals.push((d.length() - hit.hit.distance_m) as f64);
         }
-        let mean = residuals.iter().sum::<f64>() / n as f64;
-        let sigma = (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        // Robust statistics: the ray through a point's (whole-mm) position may graze a surface other than
+        // the one the laser hit, which gives a few large residuals.
+        residuals.sort_by(f64::total_cmp);
+        let median = residuals[n / 2];
+        let mut deviations: Vec<f64> = residuals.iter().map(|r| (r - median).abs()).collect();
+        deviations.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * deviations[n / 2];
         ensure!(
-            mean.abs() < 0.002 && (0.017..0.023).contains(&sigma),
-            "range error mean {mean} sigma {sigma}"
+            median.abs() < 0.002 && (0.017..0.023).contains(&sigma),
+            "range error median {median} sigma {sigma}"
         );
         let within = |v: &[f32], limit: f32| v.iter().filter(|&&d| d < limit).count() as f64 / n as f64;
         ensure!(

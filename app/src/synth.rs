@@ -4,7 +4,7 @@
 use anyhow::{Context as _, bail};
 use glam::DVec3;
 use humanoidpano::Isometry3;
-use humanoidpano::synth::{BevSpec, MAX_DURATION_S, SynthConfig, World};
+use humanoidpano::synth::{BevSpec, MAX_DURATION_S, Mid360, SynthConfig, World};
 use recording::synth::{MAX_PANO_WIDTH, RecordOptions, record};
 
 #[derive(Debug, clap::Args)]
@@ -35,6 +35,9 @@ pub struct SynthArgs {
     /// extrinsic of every frame is then written on /synth/truth/tf.
     #[arg(long, default_value_t = 0.0)]
     pub drift_deg: f64,
+    /// LiDAR points per second (the Mid-360 fires 200 000; fewer keep sample files small).
+    #[arg(long, default_value_t = 200_000)]
+    pub lidar_rate: u32,
     /// JPEG quality of the panorama, 1..=100.
     #[arg(long, default_value_t = 85)]
     pub jpeg_quality: u8,
@@ -87,7 +90,7 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
     if !(args.seconds > 0.0 && args.seconds <= MAX_DURATION_S) {
         bail!("--seconds {}: must be > 0 and at most {MAX_DURATION_S}", args.seconds);
     }
-    if args.pano_width < 16 || args.pano_width > MAX_PANO_WIDTH || args.pano_width % 2 != 0 {
+    if args.pano_width < 16 || args.pano_width > MAX_PANO_WIDTH || !args.pano_width.is_multiple_of(2) {
         bail!("--pano-width {}: must be even and within 16..={MAX_PANO_WIDTH}", args.pano_width);
     }
     if args.bev_cells == 0 || args.bev_cells > 4096 {
@@ -99,6 +102,9 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
     if !(args.drift_deg >= 0.0 && args.drift_deg <= 20.0) {
         bail!("--drift-deg {}: must be within 0..=20", args.drift_deg);
     }
+    if !(1_000..=2_000_000).contains(&args.lidar_rate) {
+        bail!("--lidar-rate {}: must be within 1000..=2000000 points/s", args.lidar_rate);
+    }
     if !(1..=100).contains(&args.jpeg_quality) {
         bail!("--jpeg-quality {}: must be within 1..=100", args.jpeg_quality);
     }
@@ -107,6 +113,7 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
         seed: args.seed,
         duration_s: args.seconds,
         drift_deg: args.drift_deg,
+        lidar: Mid360 { points_per_second: args.lidar_rate, ..Mid360::default() },
         bev: BevSpec {
             rows: args.bev_cells,
             cols: args.bev_cells,
@@ -187,10 +194,12 @@ mod tests {
             bev_res: 0.1,
             miscalibrate: None,
             drift_deg: 0.0,
+            lidar_rate: 200_000,
             jpeg_quality: 85,
         };
         assert!(check(&base()).is_ok());
-        let cases: [(&str, Box<dyn Fn(&mut SynthArgs)>); 6] = [
+        let cases: [(&str, Box<dyn Fn(&mut SynthArgs)>); 7] = [
+            ("--lidar-rate", Box::new(|a| a.lidar_rate = 0)),
             ("--seconds", Box::new(|a| a.seconds = 0.0)),
             ("--seconds", Box::new(|a| a.seconds = -3.0)),
             ("--pano-width", Box::new(|a| a.pano_width = 100_000)),

@@ -88,7 +88,7 @@ pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
     let v: Vec<f64> = serde_json::from_str(text).map_err(|_| bad())?;
     let [qx, qy, qz, qw, tx, ty, tz] = v[..] else { return Err(bad()) };
     let q = glam::DQuat::from_xyzw(qx, qy, qz, qw);
-    if !(q.is_finite() && q.length() > 0.5 && tx.is_finite() && ty.is_finite() && tz.is_finite()) {
+    if !q.is_finite() || q.length() <= 0.5 || !(tx.is_finite() && ty.is_finite() && tz.is_finite()) {
         return Err(bad());
     }
     Ok(Isometry3::new(q, glam::DVec3::new(tx, ty, tz)))

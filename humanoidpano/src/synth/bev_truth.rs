@@ -79,7 +79,7 @@ pub fn bev_truth(pano: &Panorama, bev_from_pano: &Isometry3, spec: BevSpec) -> B
         for col in 0..w {
             let i = row * w + col;
             let depth = pano.depth_m[i];
-            if !(depth > 0.0) {
+            if depth.is_nan() || depth <= 0.0 {
                 continue;
             }
             let d = eq.pixel_centre_direction(col as u32, row as u32);

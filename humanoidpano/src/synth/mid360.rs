@@ -22,6 +22,8 @@ pub struct Mid360 {
     pub range_max_m: f32,
     /// Range noise, 1 sigma, metres.
     pub range_noise_m: f32,
+    /// Coordinate resolution of the reported points, metres (the Livox protocol sends integer mm).
+    pub resolution_m: f32,
     /// Azimuth turns per second of the scanning head.
     pub rotation_hz: f64,
     /// Elevation zig-zags per turn; irrational, so that every frame shifts the pattern.
@@ -38,6 +40,7 @@ impl Default for Mid360 {
             range_min_m: 0.1,
             range_max_m: 40.0,
             range_noise_m: 0.02,
+            resolution_m: 0.001,
             rotation_hz: 10.0,
             // 100 / golden ratio: the zig-zag phase advances by the golden fraction every turn.
             oscillations_per_turn: 61.803_398_874_989_48,
@@ -91,6 +94,11 @@ impl Mid360 {
         Firing { line, offset_ns, direction: DVec3::new(ce * ca, ce * sa, se).as_vec3() }
     }
 
+    /// Rounds a position to the reported resolution.
+    fn quantise(&self, p: Vec3) -> Vec3 {
+        if self.resolution_m > 0.0 { (p / self.resolution_m).round() * self.resolution_m } else { p }
+    }
+
     /// Fires `count` lasers from index `first` (pattern origin at `origin_ns`) into `scene`, the sensor
     /// moving as `odom_from_lidar(abs_ns)`; points are kept in the sensor frame of their own firing time,
     /// as the hardware reports them (no de-skew). `rng` draws the noise.
@@ -128,7 +136,7 @@ impl Mid360 {
                 let contrast = (luminance(texture) / luminance(m.albedo).max(0.05)).clamp(0.3, 1.5);
                 let reflectivity = (150.0 * m.reflectivity * contrast + refl_noise).round().clamp(0.0, 150.0);
                 let point = LidarPoint {
-                    position: firing.direction * measured,
+                    position: self.quantise(firing.direction * measured),
                     intensity: reflectivity,
                     time_offset_ns: (abs_ns - stamp_ns) as i64,
                 };

@@ -94,7 +94,9 @@ fn shade(scene: &Scene, ray: &Ray, hit: &SurfaceHit<'_>, bounce: bool) -> Vec3 {
         let l = to_light / d.max(1e-6);
         let cos = n.dot(l);
         if cos > 0.0 && !scene.occluded(&Ray { origin: p + 1e-3 * n, direction: l }, 1e-4, d - 0.1) {
-            light += 0.35 * room.light_power * cos / (d2 + 0.5);
+            // The fixture's shade sends most light down: the ceiling gets a quarter of it.
+            let downward = 0.25 + 0.75 * l.z.max(0.0);
+            light += 0.5 * room.light_power * downward * cos / (d2 + 0.5);
         }
     }
     let mut colour = albedo * light;

@@ -337,6 +337,9 @@ struct Opening {
     top: f32,
 }
 
+/// Builds one item (drawing its sizes and materials).
+type ItemBuilder<'r> = fn(&mut Generator<'r>) -> Item;
+
 struct Generator<'r> {
     rng: &'r mut ChaCha8Rng,
     materials: Vec<Material>,
@@ -402,7 +405,7 @@ impl<'r> Generator<'r> {
             [[0.3, 0.35, 0.5], [0.55, 0.25, 0.2], [0.45, 0.45, 0.42], [0.25, 0.45, 0.3], [0.7, 0.65, 0.55]];
         let base = tones[self.rng.random_range(0..tones.len())];
         let albedo = self.tint(base, 0.05);
-        self.material(Material::new(class_id, albedo, Pattern::Noise { scale_m: 0.04, amount: 0.12 }, 0.25))
+        self.material(Material::new(class_id, albedo, Pattern::Noise { scale_m: 0.12, amount: 0.1 }, 0.25))
     }
 
     fn plain(&mut self, class_id: u8, base: [f32; 3], reflectivity: f32) -> u16 {
@@ -417,7 +420,7 @@ impl<'r> Generator<'r> {
     fn object_material(&mut self) -> u16 {
         let albedo = Vec3::new(self.range(0.05, 0.9), self.range(0.05, 0.9), self.range(0.05, 0.9));
         let pattern =
-            if self.chance(0.5) { Pattern::Plain } else { Pattern::Noise { scale_m: 0.02, amount: 0.2 } };
+            if self.chance(0.5) { Pattern::Plain } else { Pattern::Noise { scale_m: 0.06, amount: 0.15 } };
         let reflectivity = self.range(0.1, 0.9);
         self.material(Material::new(class::OBJECTS, albedo, pattern, reflectivity))
     }
@@ -708,7 +711,7 @@ impl<'r> Generator<'r> {
                 self.material(Material::new(
                     class::FLOOR,
                     albedo,
-                    Pattern::Tiles { size_m, grout_m: 0.008 },
+                    Pattern::Tiles { size_m, grout_m: 0.012 },
                     0.6,
                 ))
             }
@@ -717,7 +720,7 @@ impl<'r> Generator<'r> {
                 self.material(Material::new(
                     class::FLOOR,
                     albedo,
-                    Pattern::Noise { scale_m: 0.03, amount: 0.15 },
+                    Pattern::Noise { scale_m: 0.15, amount: 0.12 },
                     0.2,
                 ))
             }
@@ -741,7 +744,7 @@ impl<'r> Generator<'r> {
             self.material(Material::new(
                 class::WALL,
                 albedo,
-                Pattern::Tiles { size_m: 0.2, grout_m: 0.006 },
+                Pattern::Tiles { size_m: 0.3, grout_m: 0.012 },
                 0.7,
             ))
         } else {
@@ -887,7 +890,7 @@ impl<'r> Generator<'r> {
             let stairs = self.stairs();
             self.place(room, &stairs, blocks, 40);
         }
-        let plan: Vec<(fn(&mut Self) -> Item, usize)> = match room.kind {
+        let plan: Vec<(ItemBuilder<'r>, usize)> = match room.kind {
             RoomKind::Living => vec![
                 (Self::sofa_set, 1),
                 (Self::tv_stand, 1),
@@ -1202,7 +1205,7 @@ impl<'r> Generator<'r> {
             self.material(Material::new(
                 class::OBJECTS,
                 albedo,
-                Pattern::Noise { scale_m: 0.03, amount: 0.35 },
+                Pattern::Noise { scale_m: 0.08, amount: 0.3 },
                 0.3,
             ))
         };
@@ -1280,7 +1283,7 @@ impl<'r> Generator<'r> {
             self.material(Material::new(
                 class::COUNTER,
                 albedo,
-                Pattern::Noise { scale_m: 0.01, amount: 0.2 },
+                Pattern::Noise { scale_m: 0.06, amount: 0.15 },
                 0.4,
             ))
         };

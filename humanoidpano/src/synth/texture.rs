@@ -96,7 +96,7 @@ fn planks(base: Vec3, plane: Vec2, width_m: f32, length_m: f32) -> Vec3 {
     let board = along.floor();
     let f_across = plane.y / w - row;
     let f_along = along - board;
-    if f_across < 0.04 || f_along < 0.01 {
+    if f_across < 0.08 || f_along < 0.01 {
         return base * 0.45;
     }
     let tone = 0.8 + 0.35 * hash2(row as i32, board as i32, 29);
