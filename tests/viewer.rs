@@ -246,7 +246,7 @@ fn every_registered_plugin_snapshot() -> anyhow::Result<()> {
         // lavapipe is deterministic on one machine; allow small differences across Mesa versions.
         let options = SnapshotOptions::new()
             .threshold(1.0)
-            .failed_pixel_count_threshold(400)
+            .max_failed_pixels(400)
             .output_path(concat!(env!("CARGO_MANIFEST_DIR"), "/snapshots"));
         if let Err(err) = h.try_snapshot_options(format!("viewer_{id}"), &options) {
             failures.push(format!("{id}: {err}"));

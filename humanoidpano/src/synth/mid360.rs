@@ -177,7 +177,7 @@ mod tests {
             lo = lo.min(e);
             hi = hi.max(e);
         }
-        assert!(lo >= -7.0 - 1e-3 && lo < -6.5, "lowest {lo}");
+        assert!((-7.0 - 1e-3..-6.5).contains(&lo), "lowest {lo}");
         assert!(hi <= 52.0 + 1e-3 && hi > 51.5, "highest {hi}");
     }
 
