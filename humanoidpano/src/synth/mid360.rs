@@ -177,8 +177,8 @@ mod tests {
             lo = lo.min(e);
             hi = hi.max(e);
         }
-        assert!((-7.0 - 1e-3..-6.5).contains(&lo), "lowest {lo}");
-        assert!(hi <= 52.0 + 1e-3 && hi > 51.5, "highest {hi}");
+        assert!((-7.001..-6.5).contains(&lo), "lowest {lo}");
+        assert!(hi <= 52.001 && hi > 51.5, "highest {hi}");
     }
 
     /// Share of 2 x 2 deg cells of the field of view hit by `frames` frames of firings.
