@@ -3,6 +3,7 @@
 
 mod calib;
 mod eval;
+mod export;
 mod infer;
 mod info;
 mod progress;
@@ -31,6 +32,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Score a trained model (or a trivial baseline) on recordings with ground truth.
     Eval(eval::EvalArgs),
+    /// Export a recording, with its derived layers (BEV, errors, attention, projections), to a Rerun .rrd.
+    Export(export::ExportArgs),
     /// Refine the camera-LiDAR extrinsic automatically (headless) and export it.
     Calib(calib::CalibArgs),
     /// Open the viewer window on a recording (default: the bundled sample walk).
@@ -45,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Export(args) => export::run(args),
         Command::Calib(args) => calib::run(args),
         Command::View(args) => view::run(args),
     };

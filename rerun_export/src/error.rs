@@ -30,6 +30,11 @@ pub enum Error {
     #[error("bad time range: {reason}")]
     BadRange { reason: String },
 
+    /// A derived layer cannot be built from what the recording holds (a BEV label array that does not
+    /// match its size, maps of different sizes, an empty SDA feature map).
+    #[error("{layer}: {reason}")]
+    BadLayer { layer: &'static str, reason: String },
+
     #[error("invalid export option {name}: {reason}")]
     InvalidOption { name: &'static str, reason: String },
 

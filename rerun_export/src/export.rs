@@ -477,7 +477,7 @@ impl<'a> Exporter<'a> {
                         self.warn("SDA queries left out: per-sample vectors of unequal length".into());
                     }
                 }
-                Err(err) => self.warn(format!("SDA trace left out: {err}")),
+                Err(err) => self.warn(format!("left out: {err}")),
             }
         }
 

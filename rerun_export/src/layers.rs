@@ -95,8 +95,8 @@ pub fn checked_labels(map: &BevMap) -> Option<&[u8]> {
 
 fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
     if checked_labels(gt).is_none() || checked_labels(pred).is_none() {
-        return Err(Error::InvalidOption {
-            name: "BEV maps",
+        return Err(Error::BadLayer {
+            layer: "BEV maps",
             reason: format!(
                 "label arrays do not match their size (gt {}x{} with {} labels, prediction {}x{} with {})",
                 gt.rows,
@@ -109,8 +109,8 @@ fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
         });
     }
     if (gt.rows, gt.cols) != (pred.rows, pred.cols) {
-        return Err(Error::InvalidOption {
-            name: "BEV maps",
+        return Err(Error::BadLayer {
+            layer: "BEV maps",
             reason: format!(
                 "ground truth is {}x{} cells, prediction {}x{}",
                 gt.rows, gt.cols, pred.rows, pred.cols
@@ -118,8 +118,8 @@ fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
         });
     }
     if !gt.observed.is_empty() && gt.observed.len() != gt.cell_count() {
-        return Err(Error::InvalidOption {
-            name: "BEV ground truth",
+        return Err(Error::BadLayer {
+            layer: "BEV ground truth",
             reason: format!("observed mask has {} entries for {} cells", gt.observed.len(), gt.cell_count()),
         });
     }
@@ -196,8 +196,8 @@ pub fn sample_radius_feature_px(weight: f32) -> f32 {
 pub fn sda_layers(trace: &SdaTrace, pano_width: u32, pano_height: u32) -> Result<SdaLayers> {
     let (fw, fh) = (trace.feature_width, trace.feature_height);
     if fw == 0 || fh == 0 || pano_width == 0 || pano_height == 0 {
-        return Err(Error::InvalidOption {
-            name: "SDA trace",
+        return Err(Error::BadLayer {
+            layer: "SDA trace",
             reason: format!("feature map {fw}x{fh} or panorama {pano_width}x{pano_height} is empty"),
         });
     }
