@@ -7,10 +7,8 @@ use std::time::Instant;
 use anyhow::{Context as _, bail};
 use humanoidpano::Isometry3;
 use humanoidpano::calib::export::{self, Extrinsic};
-use humanoidpano::calib::{RefineOptions, RefineResult, error_deg_m, refine};
-use recording::calib_export::{
-    evenly_spaced, load_calib_frames, truth_pano_from_lidar, write_corrected_copy,
-};
+use humanoidpano::calib::{RefineOptions, RefineResult, error_deg_m};
+use recording::calib_export::{evenly_spaced, refine_recording, truth_pano_from_lidar, write_corrected_copy};
 use recording::file::Recording;
 use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
 use serde_json::json;
@@ -48,8 +46,6 @@ pub struct CalibArgs {
     pub odom_frame: String,
 }
 
-/// De-skew, refine, then de-skew again with the refined extrinsic and polish (the motion of the LiDAR is
-/// derived from the extrinsic, so a wrong start biases the first pass slightly).
 fn run_refinement(
     rec: &Recording,
     index: &FrameIndex,
@@ -58,25 +54,11 @@ fn run_refinement(
     init: &Isometry3,
     args: &CalibArgs,
 ) -> anyhow::Result<(RefineResult, usize)> {
-    let mut options =
+    let options =
         RefineOptions { max_width: args.max_width, translation: !args.rotation_only, ..Default::default() };
     let bar = crate::progress::bar(1, "calib");
-    let mut estimate = *init;
-    let mut result: Option<RefineResult> = None;
-    let mut evaluations = 0;
-    for pass in 0..2 {
-        let frames = load_calib_frames(rec, index, tf, indices, &estimate, &args.odom_frame)
-            .context("loading calibration frames")?;
-        if frames.is_empty() {
-            bail!("no frame of {} has both a panorama and a LiDAR scan", args.file.display());
-        }
-        if pass == 1 {
-            // Polish: start finer with smaller steps, the first pass found the basin.
-            options.coarsest_width = (options.max_width / 2).max(256);
-            options.rotation_step_px = 1.0;
-            options.translation_step_m = 0.01;
-        }
-        let r = refine(&frames, &estimate, &options, &mut |p| {
+    let result =
+        refine_recording(rec, index, tf, indices, init, &options, &args.odom_frame, &mut |pass, p| {
             bar.set_length(p.evaluation_budget as u64 * 2);
             bar.set_position((pass * p.evaluation_budget + p.evaluation.min(p.evaluation_budget)) as u64);
             bar.set_message(format!(
@@ -88,16 +70,10 @@ fn run_refinement(
                 p.best_cost
             ));
             true
-        })?;
-        evaluations += r.evaluations;
-        estimate = r.pano_from_lidar;
-        result = Some(match result {
-            None => r,
-            Some(first) => RefineResult { initial: *init, initial_terms: first.initial_terms, ..r },
-        });
-    }
+        })
+        .context("refining")?;
     bar.finish_and_clear();
-    Ok((result.context("no refinement ran")?, evaluations))
+    Ok(result)
 }
 
 fn pose_json(t: &Isometry3) -> serde_json::Value {
@@ -210,10 +186,7 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         t.z
     );
     println!("  moved {dd:.3} deg, {:.2} cm from the start", dm * 100.0);
-    println!(
-        "  NID {:.4} -> {:.4}, edge {:.4} -> {:.4}",
-        result.initial_terms.nid, result.final_terms.nid, result.initial_terms.edge, result.final_terms.edge
-    );
+    println!("  NID {:.4} -> {:.4}", result.initial_terms.nid, result.final_terms.nid);
     if let Some(e) = truth_errors {
         println!(
             "  vs hpano.truth: start {:.3} deg {:.2} cm, end {:.3} deg {:.2} cm",

@@ -1,0 +1,196 @@
+//! Camera-LiDAR calibration end to end on `hpano synth` recordings written inside the test: automatic
+//! refinement back to the truth in the file, the robust point-pair solve, export round trips, and the
+//! corrected-`/tf_static` copy (the input untouched).
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context as _, Result};
+use humanoidpano::Isometry3;
+use humanoidpano::calib::export::{self, Extrinsic};
+use humanoidpano::calib::pairs::{PairSolveOptions, PointPair, solve_pairs};
+use humanoidpano::calib::scenario::miscalibrate;
+use humanoidpano::calib::{RefineOptions, error_deg_m};
+use humanoidpano::synth::{SynthConfig, World};
+use rand::{Rng as _, SeedableRng as _};
+use recording::calib_export::{evenly_spaced, refine_recording, truth_pano_from_lidar, write_corrected_copy};
+use recording::file::Recording;
+use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
+use recording::synth::{RecordOptions, record};
+
+/// Writes a short synthetic walk whose recorded extrinsic is exactly `rotation_deg` / `translation_m` off.
+fn miscalibrated_recording(
+    path: &Path,
+    seed: u64,
+    seconds: f64,
+    width: u32,
+    rotation_deg: f64,
+    translation_m: f64,
+) -> Result<Isometry3> {
+    let world = World::new(SynthConfig { seed, duration_s: seconds, ..Default::default() })?;
+    let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
+    let recorded = miscalibrate(&truth, seed, rotation_deg, translation_m);
+    let options = RecordOptions {
+        pano_width: width,
+        miscalibration: Some(recorded * truth.inverse()),
+        ..RecordOptions::default()
+    };
+    record(&world, path, &options, &mut |_| {})?;
+    Ok(truth)
+}
+
+struct Opened {
+    rec: Recording,
+    index: FrameIndex,
+    tf: recording::tf::TfBuffer,
+    recorded: Isometry3,
+}
+
+fn open(path: &Path) -> Result<Opened> {
+    let rec = Recording::open(path)?;
+    let topics = Topics::default();
+    let index = FrameIndex::build(&rec, &topics, 50_000_000)?;
+    let tf = load_transforms(&rec, &topics)?;
+    let recorded = load_frame(&rec, &index, 0, &tf)?.pano_from_lidar.context("recorded extrinsic")?;
+    Ok(Opened { rec, index, tf, recorded })
+}
+
+#[test]
+fn refinement_recovers_the_truth_of_miscalibrated_synth_recordings() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let mut report = Vec::new();
+    for seed in [1u64, 4] {
+        let path = dir.path().join(format!("seed{seed}.mcap"));
+        let truth = miscalibrated_recording(&path, seed, 1.2, 1024, 3.0, 0.10)?;
+        let o = open(&path)?;
+        let stored = truth_pano_from_lidar(&o.rec).context("hpano.truth")??;
+        let (dt, mt) = error_deg_m(&stored, &truth);
+        assert!(dt < 1e-9 && mt < 1e-12, "hpano.truth holds the world's extrinsic");
+        let (d0, m0) = error_deg_m(&o.recorded, &truth);
+        assert!((d0 - 3.0).abs() < 1e-6 && (m0 - 0.10).abs() < 1e-6, "recorded {d0} deg {m0} m off");
+        let indices = evenly_spaced(o.index.len(), 12);
+        let started = Instant::now();
+        let mut last = (0, 0);
+        let (result, evaluations) = refine_recording(
+            &o.rec,
+            &o.index,
+            &o.tf,
+            &indices,
+            &o.recorded,
+            &RefineOptions::default(),
+            "odom",
+            &mut |pass, p| {
+                assert!((pass, p.evaluation) > last && p.best_cost.is_finite());
+                last = (pass, p.evaluation);
+                true
+            },
+        )?;
+        let (d1, m1) = error_deg_m(&result.pano_from_lidar, &truth);
+        report.push(format!(
+            "seed {seed}: {d1:.3} deg {:.2} cm after {} evaluations, {:.1} s",
+            m1 * 100.0,
+            evaluations,
+            started.elapsed().as_secs_f64()
+        ));
+        assert!(d1 <= 0.1 && m1 <= 0.01, "seed {seed}: ended {d1} deg {m1} m from the truth");
+        assert!(result.final_terms.nid < result.initial_terms.nid);
+        // The cost curve is the best-so-far: it never rises.
+        assert!(
+            result.curve.windows(2).all(|w| w[0].level != w[1].level || w[1].best_cost <= w[0].best_cost)
+        );
+    }
+    eprintln!("{}", report.join("\n"));
+    Ok(())
+}
+
+#[test]
+fn point_pairs_from_a_synth_frame_recover_the_extrinsic_and_reject_outliers() -> Result<()> {
+    let world = World::new(SynthConfig { seed: 2, duration_s: 0.2, ..Default::default() })?;
+    let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
+    let scan = world.lidar_scan(0).scan;
+    let eq = humanoidpano::Equirect::new(2048, 1024);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    // 24 picks of real scan points with 1.5 px of picking noise, 6 of them gross mistakes.
+    let mut pairs = Vec::new();
+    for k in 0..24 {
+        let p = scan.points[rng.random_range(0..scan.points.len())].position.as_dvec3();
+        let (mut u, mut v) = eq.direction_to_pixel(truth * p);
+        u += rng.random_range(-1.5..1.5);
+        v += rng.random_range(-1.5..1.5);
+        if k % 4 == 0 {
+            u = (u + rng.random_range(60.0..400.0)) % 2048.0;
+        }
+        pairs.push(PointPair { u, v, point_in_lidar: p });
+    }
+    let init = miscalibrate(&truth, 2, 3.0, 0.1);
+    let s = solve_pairs(&pairs, eq, Some(&init), &PairSolveOptions::default())?;
+    let (deg, m) = error_deg_m(&s.pano_from_lidar, &truth);
+    assert!(deg < 0.15, "{deg} deg {m} m");
+    for (k, r) in s.residuals.iter().enumerate() {
+        assert_eq!(r.inlier, k % 4 != 0, "pair {k}: {r:?}");
+        if r.inlier {
+            assert!(r.pixels < 4.0 && r.angle_deg < 0.7, "pair {k}: {r:?}");
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let input = dir.path().join("in.mcap");
+    let truth = miscalibrated_recording(&input, 3, 0.3, 64, 2.0, 0.05)?;
+    let before = std::fs::read(&input)?;
+    let estimate = humanoidpano::calib::perturb(&truth, &[1e-3, -2e-3, 5e-4, 0.002, -0.001, 0.003]);
+    let e = Extrinsic::pano_from_lidar(estimate);
+    let close = |a: &Isometry3| {
+        let (deg, m) = error_deg_m(a, &estimate);
+        deg < 1e-9 && m < 1e-12
+    };
+    assert!(close(&export::from_json(&export::to_json(&e, None))?.parent_from_child));
+    assert!(close(&export::from_urdf_joint(&export::to_urdf_joint(&e))?.parent_from_child));
+    assert!(close(
+        &export::from_static_transform_publisher(&export::to_static_transform_publisher(&e))?
+            .parent_from_child
+    ));
+    let koide = serde_json::json!({"results": {"T_lidar_camera": export::koide3_t_lidar_camera(&estimate)}});
+    assert!(close(&export::from_json(&koide.to_string())?.parent_from_child));
+
+    let output = dir.path().join("out.mcap");
+    let (_, correction) = write_corrected_copy(
+        &input,
+        &output,
+        &Topics::default(),
+        "pano",
+        "livox_frame",
+        &estimate,
+        Default::default(),
+    )?;
+    assert_eq!(std::fs::read(&input)?, before, "the input is never modified");
+    assert_eq!(
+        (correction.parent_frame.as_str(), correction.child_frame.as_str()),
+        ("base_link", "livox_frame")
+    );
+    let o = open(&output)?;
+    assert!(close(&o.recorded), "copy carries {:?}", o.recorded);
+    assert!(o.rec.metadata_named("hpano.calib").is_some());
+    // Everything else is as it was: same frames, the camera mount unchanged.
+    let i = open(&input)?;
+    assert_eq!(o.index.len(), i.index.len());
+    let mount = |t: &recording::tf::TfBuffer| t.lookup("base_link", "pano", 0);
+    assert_eq!(mount(&o.tf)?, mount(&i.tf)?);
+    assert!(
+        write_corrected_copy(
+            &input,
+            &input,
+            &Topics::default(),
+            "pano",
+            "livox_frame",
+            &estimate,
+            Default::default()
+        )
+        .is_err()
+    );
+    assert_eq!(std::fs::read(&input)?, before);
+    Ok(())
+}
