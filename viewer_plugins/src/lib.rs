@@ -6,8 +6,10 @@
 //! `prepare(..) -> Drawables` (unit-tested without a window) and a `ui()` that only paints and handles input.
 
 pub mod bev;
+pub mod calib;
 pub mod colormap;
 pub mod context;
+pub mod jobs;
 pub mod metrics;
 pub mod panorama;
 pub mod sda;
@@ -36,6 +38,11 @@ pub trait ViewerPlugin: std::fmt::Debug + Send {
     fn save_settings(&self) -> String;
     /// Restores settings saved by [`Self::save_settings`]; unreadable text leaves the defaults.
     fn load_settings(&mut self, json: &str);
+    /// Background work asked for since the last call (see [`jobs`]): the app runs it off the UI thread and
+    /// reports through each job's status handle. Most plugins ask for none.
+    fn take_jobs(&mut self) -> Vec<jobs::Job> {
+        Vec::new()
+    }
 }
 
 /// Implements the two persistence methods of [`ViewerPlugin`] through serde for a plugin struct.
@@ -62,6 +69,7 @@ pub fn registry() -> Vec<Box<dyn ViewerPlugin>> {
         Box::<bev::BevPlugin>::default(),
         Box::<metrics::MetricsPlugin>::default(),
         Box::<topics::TopicsPlugin>::default(),
+        Box::<calib::CalibPlugin>::default(),
     ]
 }
 
@@ -72,7 +80,7 @@ mod tests {
     #[test]
     fn registry_ids_are_unique_and_stable() {
         let ids: Vec<_> = registry().iter().map(|p| p.id()).collect();
-        assert_eq!(ids, ["panorama", "sphere", "bev", "metrics", "topics"]);
+        assert_eq!(ids, ["panorama", "sphere", "bev", "metrics", "topics", "calib"]);
         for plugin in registry() {
             assert!(!plugin.name().is_empty());
         }
