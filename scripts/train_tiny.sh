@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# Trains and evaluates the tiny HumanoidPano model on synthetic scenes, as docs/model.md documents:
+#   1. `hpano synth` training scenes (seeds 10..21) and held-out scenes (seeds 100..103; the sample walks
+#      are seed 2, so neither set contains them), into target/tiny/ (reused when present);
+#   2. `hpano train` of the four rows of the paper's Table 4 (base = no SDA, no SGC; +SDA; +SGC; +AUG);
+#   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3).
+# Usage: scripts/train_tiny.sh [data|train ROW|eval ROW|baseline|noise ROW|all]
+#   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row.
+# Runs at nice 19; a row takes about 15 min on 2 shared cores. Not part of CI.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+work=target/tiny
+mkdir -p "$work"
+hpano=target/release/hpano
+[ -x "$hpano" ] || cargo build --release -q -p hpano
+run() { nice -n 19 "$hpano" "$@"; }
+
+train_seeds=(10 11 12 13 14 15 16 17 18 19 20 21)
+heldout_seeds=(100 101 102 103)
+epochs="${EPOCHS:-6}"
+
+# Short walks with small panoramas (the tiny model sees 256 x 128) and the tiny model's BEV grid. Even
+# seeds get the thin LiDAR of the sample walks (2 000 points per scan), odd seeds 10 000 points per scan.
+synth() {
+  local seed=$1 out=$2 rate=20000
+  [ $((seed % 2)) -eq 1 ] && rate=100000
+  [ -e "$out" ] || run synth --out "$out" --seed "$seed" --seconds 6 --pano-width 512 \
+    --bev-cells 100 --bev-res 0.1 --lidar-rate "$rate"
+}
+
+train_files() { for s in "${train_seeds[@]}"; do echo "$work/train_$s.mcap"; done; }
+heldout_files() { for s in "${heldout_seeds[@]}"; do echo "$work/heldout_$s.mcap"; done; }
+
+data() {
+  for s in "${train_seeds[@]}"; do synth "$s" "$work/train_$s.mcap"; done
+  for s in "${heldout_seeds[@]}"; do synth "$s" "$work/heldout_$s.mcap"; done
+}
+
+row_flags() {
+  case "$1" in
+    base) echo "--no-sda --no-sgc" ;;
+    sda) echo "--no-sgc" ;;
+    sgc) echo "" ;;
+    aug) echo "--aug" ;;
+    *) echo "unknown row $1 (base, sda, sgc, aug)" >&2; exit 2 ;;
+  esac
+}
+
+train() {
+  local row=$1
+  # shellcheck disable=SC2046
+  run train --config tiny --data $(train_files) --out "$work/tiny_$row.safetensors" --epochs "$epochs" \
+    --frame-stride 3 --seed 1 $(row_flags "$row")
+}
+
+evaluate() {
+  local row=$1
+  # shellcheck disable=SC2046
+  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3 \
+    --json >"$work/eval_$row.json"
+  # shellcheck disable=SC2046
+  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3
+}
+
+baseline() {
+  # shellcheck disable=SC2046
+  run eval $(heldout_files) --baseline --frame-stride 3
+}
+
+noise() {
+  local row=$1
+  for n in 5,0 0,5 5,5; do
+    # shellcheck disable=SC2046
+    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3 --noise "$n"
+  done
+}
+
+case "${1:-all}" in
+  data) data ;;
+  train) data; train "$2" ;;
+  eval) evaluate "$2" ;;
+  baseline) baseline ;;
+  noise) noise "$2" ;;
+  all)
+    data
+    for row in aug base sda sgc; do train "$row"; done
+    baseline
+    for row in base sda sgc aug; do evaluate "$row"; done
+    noise sgc
+    noise aug
+    ;;
+  *) echo "usage: $0 [data|train ROW|eval ROW|baseline|noise ROW|all]" >&2; exit 2 ;;
+esac
