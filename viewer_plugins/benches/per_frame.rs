@@ -2,8 +2,9 @@
 //! `prepare`, at 2880x1440 and 5760x2880 with a 20 000-point scan; and one idle UI frame of all plugins.
 
 use std::hint::black_box;
+use std::time::Duration;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
 use glam::{DQuat, DVec3, Vec3};
 use humanoidpano::{Isometry3, LidarPoint, LidarScan};
 use recording::frames::{Frame, Panorama};
@@ -80,7 +81,9 @@ fn frame(width: u32, height: u32) -> Frame {
 
 fn per_frame(c: &mut Criterion) {
     let mut group = c.benchmark_group("viewer_per_frame");
-    group.sample_size(10);
+    // Tens of milliseconds per iteration: few flat samples keep the whole run to a few minutes.
+    group.sample_size(10).sampling_mode(SamplingMode::Flat).warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(4));
     for (w, h) in [(2880u32, 1440u32), (5760, 2880)] {
         let f = frame(w, h);
         group.bench_function(format!("decode_project_prepare_{w}x{h}"), |b| {
@@ -140,7 +143,10 @@ fn idle_ui_frame(c: &mut Criterion) {
     for _ in 0..3 {
         run();
     }
-    c.bench_function("viewer_idle_ui_frame", |b| b.iter(&mut run));
+    let mut group = c.benchmark_group("viewer_ui");
+    group.sample_size(20).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(4));
+    group.bench_function("idle_ui_frame", |b| b.iter(&mut run));
+    group.finish();
 }
 
 criterion_group!(benches, per_frame, idle_ui_frame);
