@@ -730,6 +730,11 @@ impl IndexBuilder<'_> {
                 self.damage(Damage::BadSummary { reason: format!("summary record at {offset} overruns") })?;
                 return Ok(false);
             };
+            // Metadata, attachment indexes and summary offsets are not needed to index the file.
+            if !matches!(opcode, op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::STATISTICS) {
+                offset += (RECORD_PREFIX + body.len()) as u64;
+                continue;
+            }
             let record = match parse_checked(opcode, body) {
                 Ok(record) => record,
                 Err(err) => {
