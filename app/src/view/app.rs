@@ -50,6 +50,7 @@ fn default_slot(id: &str) -> Slot {
         "sphere" => Slot::CentreLeft,
         "bev" => Slot::Centre,
         "metrics" => Slot::Right,
+        "calib" => Slot::Hidden,
         _ => Slot::Left,
     }
 }
@@ -106,6 +107,8 @@ pub struct ViewerApp {
     frames_shown: u32,
     /// File > Export to Rerun (background export with progress and cancel).
     export: crate::export::ExportDialog,
+    /// The plugins' background jobs (calibration refinement, drift run, calibration files).
+    jobs: super::jobs::JobRunner,
 }
 
 #[derive(Debug, Default, PartialEq)]
@@ -155,6 +158,7 @@ impl ViewerApp {
             screenshot: Arc::default(),
             frames_shown: 0,
             export: Default::default(),
+            jobs: Default::default(),
         };
         if let Some(path) = startup.file {
             app.open(&cc.egui_ctx, path);
@@ -189,6 +193,7 @@ impl ViewerApp {
                         Ok(opened) => {
                             self.remember_recent(&path);
                             self.export.set_recording(&path, opened.recording.clone());
+                            self.jobs.set_recording(&opened);
                             let wake_ctx = ctx.clone();
                             let wake: Arc<dyn Fn() + Send + Sync> =
                                 Arc::new(move || wake_ctx.request_repaint());
@@ -588,6 +593,12 @@ impl eframe::App for ViewerApp {
             });
         }
         self.plugins_ui(ui);
+        for plugin in &mut self.plugins {
+            for job in plugin.take_jobs() {
+                let wake = ui.ctx().clone();
+                self.jobs.run(job, move || wake.request_repaint());
+            }
+        }
         self.open_dialog(ui.ctx());
         self.export.show(ui.ctx());
         if let Some(index) = self.timeline.seek_request.take() {

@@ -2,6 +2,7 @@
 //! Owns the window's arguments and start-up; the layout is `app`'s, background work `loader`'s.
 
 mod app;
+mod jobs;
 pub mod loader;
 mod timeline;
 
