@@ -118,7 +118,7 @@ fn idle_ui_frame(c: &mut Criterion) {
         ..Default::default()
     };
     let mut run = || {
-        let output = ctx.run_ui(input(), |ui| {
+        let mut output = ctx.run_ui(input(), |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
                 for plugin in &mut plugins {
                     ui.push_id(plugin.id(), |ui| {
@@ -136,6 +136,8 @@ fn idle_ui_frame(c: &mut Criterion) {
                 }
             });
         });
+        // No renderer here to apply the texture uploads (epaint asserts that deltas are not dropped).
+        output.textures_delta.clear();
         let primitives = ctx.tessellate(output.shapes, output.pixels_per_point);
         black_box(primitives.len())
     };

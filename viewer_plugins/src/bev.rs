@@ -10,7 +10,7 @@ use recording::msgs::BevMap;
 use serde::{Deserialize, Serialize};
 
 use crate::context::ViewerContext;
-use crate::view_frame::ViewFrame;
+use crate::view_frame::{ViewFrame, cell_centre, cell_of, gt_on_grid_of};
 use crate::{ViewerPlugin, serde_settings};
 
 /// Largest grid drawn (cells); bigger maps are refused with a note rather than allocated.
@@ -105,7 +105,8 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
     let gt = frame.frame.bev_gt.as_ref().map(|m| (m, check_map(m)));
     let pred = frame.frame.bev_pred.as_ref().map(|m| (m, check_map(m)));
     let mut out = BevDrawables::default();
-    if let Some((m, _)) = gt.as_ref().or(pred.as_ref()) {
+    // Cells are picked on the prediction's grid: the model's queries (and SDA traces) live there.
+    if let Some((m, _)) = pred.as_ref().or(gt.as_ref()) {
         (out.rows, out.cols, out.resolution_m) = (m.rows, m.cols, m.resolution_m);
     }
     let panel = |kind, map: &Option<(&BevMap, Result<(), String>)>, missing: &str| match map {
@@ -122,8 +123,12 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
     ));
     out.panels.push(panel(PanelKind::GroundTruth, &gt, "no ground truth in this frame"));
     if settings.show_error {
-        let error = match (&gt, &pred) {
-            (Some((g, Ok(()))), Some((p, Ok(())))) if (g.rows, g.cols) == (p.rows, p.cols) => {
+        let resampled = match (&gt, &pred) {
+            (Some((g, Ok(()))), Some((p, Ok(())))) => Some(gt_on_grid_of(g, p)),
+            _ => None,
+        };
+        let error = match (&resampled, &pred) {
+            (Some(Ok(g)), Some((p, _))) => {
                 let (mut agree, mut observed) = (0usize, 0usize);
                 let pixels = (0..g.cell_count())
                     .map(|k| {
@@ -146,11 +151,7 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
                     note: None,
                 }
             }
-            (Some((g, Ok(()))), Some((p, Ok(())))) => BevPanel {
-                kind: PanelKind::Error,
-                image: None,
-                note: Some(format!("grids differ: {}x{} vs {}x{}", p.rows, p.cols, g.rows, g.cols)),
-            },
+            (Some(Err(why)), _) => BevPanel { kind: PanelKind::Error, image: None, note: Some(why.clone()) },
             _ => BevPanel { kind: PanelKind::Error, image: None, note: Some("needs both maps".into()) },
         };
         out.panels.push(error);
@@ -180,15 +181,13 @@ pub fn describe_cell(frame: &ViewFrame, cell: (u32, u32)) -> String {
     let (r, c) = cell;
     let mut text = format!("cell ({r}, {c})");
     let f = &frame.frame;
-    if let Some(m) = f.bev_gt.as_ref().or(f.bev_pred.as_ref()) {
-        let res = m.resolution_m as f64;
-        let x = (m.rows as f64 / 2.0 - r as f64 - 0.5) * res;
-        let y = (m.cols as f64 / 2.0 - c as f64 - 0.5) * res;
-        text.push_str(&format!("  x {x:.2} m, y {y:.2} m"));
-    }
+    // The cell is on the picking grid (see `prepare`); each map is read at the cell's centre.
+    let Some(grid) = f.bev_pred.as_ref().or(f.bev_gt.as_ref()) else { return text };
+    let (x, y) = cell_centre(grid, cell);
+    text.push_str(&format!("  x {x:.2} m, y {y:.2} m"));
     for (label, map) in [("ground truth", &f.bev_gt), ("predicted", &f.bev_pred)] {
         let Some(m) = map else { continue };
-        let Some(k) = m.index(r, c) else { continue };
+        let Some(k) = cell_of(m, x, y).and_then(|(r, c)| m.index(r, c)) else { continue };
         let Some(&class) = m.labels.get(k) else { continue };
         let observed = if m.is_observed(k) { "" } else { " (unobserved)" };
         text.push_str(&format!("\n{label}: {}{observed}", class_name(class).unwrap_or("unknown class")));
@@ -317,17 +316,19 @@ impl ViewerPlugin for BevPlugin {
                         None => {
                             painter.rect_filled(rect, 0.0, Color32::from_gray(30));
                             let note = panel.note.as_deref().unwrap_or("");
+                            // About 6 points per character at this size: keep the note inside its panel.
+                            let chars = ((rect.width() - 8.0) / 6.0).max(8.0) as usize;
                             painter.text(
                                 rect.center(),
                                 egui::Align2::CENTER_CENTER,
-                                wrap(note, 28),
-                                egui::FontId::proportional(12.0),
+                                wrap(note, chars),
+                                egui::FontId::proportional(11.0),
                                 Color32::LIGHT_GRAY,
                             );
                         }
                     }
                     let cell_size = vec2(rect.width() / d.cols as f32, rect.height() / d.rows as f32);
-                    if settings.show_robot {
+                    if settings.show_robot && panel.image.is_some() {
                         // The BEV origin is the camera; +x (forward) is up.
                         let o = rect.center();
                         let s = (rect.width() * 0.03).max(5.0);

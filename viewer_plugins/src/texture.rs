@@ -55,3 +55,31 @@ impl TextureCache {
         handle
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use egui::Color32;
+
+    use super::*;
+
+    #[test]
+    fn an_image_above_the_gpu_limit_is_uploaded_downscaled() {
+        let ctx = egui::Context::default();
+        let mut cache = TextureCache::default();
+        let image = Arc::new(ColorImage::new([5760, 2880], vec![Color32::from_rgb(10, 20, 30); 5760 * 2880]));
+        let mut sizes = Vec::new();
+        for limit in [8192, 2048] {
+            let input = egui::RawInput { max_texture_side: Some(limit), ..Default::default() };
+            let mut output = ctx.run_ui(input, |ui| {
+                let handle =
+                    cache.get_or_upload(ui.ctx(), "pano", limit as u64, TextureOptions::LINEAR, || {
+                        image.clone()
+                    });
+                sizes.push(handle.size());
+            });
+            // No renderer here to apply the uploads (epaint asserts that deltas are not dropped).
+            output.textures_delta.clear();
+        }
+        assert_eq!(sizes, [[5760, 2880], [1920, 960]]);
+    }
+}

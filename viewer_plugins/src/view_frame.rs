@@ -1,6 +1,7 @@
 //! The viewer's decoded frame: a `recording::frames::Frame` plus its panorama as texture-ready pixels
 //! (decoded once, downscaled under the GPU texture limit), and per-frame BEV scores. No I/O, no threads.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use egui::{Color32, ColorImage};
@@ -97,6 +98,65 @@ pub fn rgb_to_texture(width: u32, height: u32, rgb: &[u8], max_side: usize) -> O
     Some(ColorImage::new([tw, th], pixels))
 }
 
+/// The cell of `map` whose square holds the point (x, y) of `bev`, m (conventions.md's grid).
+pub fn cell_of(map: &BevMap, x: f64, y: f64) -> Option<(u32, u32)> {
+    let res = map.resolution_m as f64;
+    if !(res > 0.0) {
+        return None;
+    }
+    let r = (map.rows as f64 / 2.0 - x / res).floor();
+    let c = (map.cols as f64 / 2.0 - y / res).floor();
+    ((0.0..map.rows as f64).contains(&r) && (0.0..map.cols as f64).contains(&c))
+        .then_some((r as u32, c as u32))
+}
+
+/// The centre (x, y) in `bev` of cell (row, col) of `map`, m.
+pub fn cell_centre(map: &BevMap, (r, c): (u32, u32)) -> (f64, f64) {
+    let res = map.resolution_m as f64;
+    ((map.rows as f64 / 2.0 - r as f64 - 0.5) * res, (map.cols as f64 / 2.0 - c as f64 - 0.5) * res)
+}
+
+/// `gt` on the grid of `pred`, for comparing them cell by cell: `gt` itself when the grids agree, else
+/// resampled by `pred`'s cell centres (nearest, as `hpano eval` scores a model whose grid differs from the
+/// recorded one); cells outside `gt` or on its unobserved cells are unobserved. An error names grids
+/// that cannot be related (a resolution that is not positive).
+pub fn gt_on_grid_of<'a>(gt: &'a BevMap, pred: &BevMap) -> Result<Cow<'a, BevMap>, String> {
+    if (gt.rows, gt.cols, gt.resolution_m) == (pred.rows, pred.cols, pred.resolution_m) {
+        return Ok(Cow::Borrowed(gt));
+    }
+    if !(gt.resolution_m > 0.0 && pred.resolution_m > 0.0) {
+        return Err(format!(
+            "prediction grid {}x{} of {} m differs from ground truth {}x{} of {} m",
+            pred.rows, pred.cols, pred.resolution_m, gt.rows, gt.cols, gt.resolution_m
+        ));
+    }
+    let n = pred.cell_count();
+    let (mut labels, mut observed) = (vec![0u8; n], vec![0u8; n]);
+    for r in 0..pred.rows {
+        for c in 0..pred.cols {
+            let (x, y) = cell_centre(pred, (r, c));
+            let Some(k) = cell_of(gt, x, y).and_then(|(gr, gc)| gt.index(gr, gc)) else { continue };
+            let k_out = (r * pred.cols + c) as usize;
+            if let Some(&label) = gt.labels.get(k) {
+                labels[k_out] = label;
+                observed[k_out] = gt.is_observed(k) as u8;
+            }
+        }
+    }
+    Ok(Cow::Owned(BevMap {
+        rows: pred.rows,
+        cols: pred.cols,
+        resolution_m: pred.resolution_m,
+        labels,
+        observed,
+        heights: Vec::new(),
+        confidence: Vec::new(),
+        header: gt.header.clone(),
+        map_frame_id: gt.map_frame_id.clone(),
+        parent_from_bev: gt.parent_from_bev,
+    }))
+}
+
 /// The BEV confusion of one frame (observed ground-truth cells only), for the metrics view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameScore {
@@ -106,8 +166,11 @@ pub struct FrameScore {
 }
 
 impl FrameScore {
-    /// Scores `pred` against `gt`; an error names the mismatch (grid sizes, array lengths, class ids).
+    /// Scores `pred` against `gt` (resampled onto `pred`'s grid when they differ, see [`gt_on_grid_of`]);
+    /// an error names the mismatch (grids, array lengths, class ids).
     pub fn from_maps(index: usize, stamp_ns: u64, gt: &BevMap, pred: &BevMap) -> Result<Self, String> {
+        let gt = gt_on_grid_of(gt, pred)?;
+        let gt = gt.as_ref();
         if (gt.rows, gt.cols) != (pred.rows, pred.cols) {
             return Err(format!(
                 "prediction grid {}x{} differs from ground truth {}x{}",
@@ -142,6 +205,27 @@ mod tests {
     }
 
     #[test]
+    fn a_5760x2880_panorama_above_the_texture_limit_is_downscaled_not_rejected() {
+        let (w, h) = (5760u32, 2880u32);
+        // Columns alternate two colours, so every 2x2 box averages to their mean.
+        let data = (0..w * h).flat_map(|k| if k % 2 == 0 { [0, 100, 200] } else { [200, 100, 0] });
+        let rgb = recording::image_decode::Rgb8Image { width: w, height: h, data: data.collect() };
+        let mut frame = crate::panorama::tests::frame_with(&[], None).frame;
+        frame.pano = recording::frames::Panorama::Raw(rgb);
+        for (limit, factor) in [(8192, 1), (4096, 2), (2048, 3)] {
+            let view = ViewFrame::decode(frame.clone(), limit);
+            assert_eq!(view.pano_error, None);
+            let image = view.pano_image.as_ref().expect("a texture image");
+            assert_eq!(image.size, [(w / factor) as usize, (h / factor) as usize], "limit {limit}");
+            assert!(image.size[0] <= limit && image.size[1] <= limit);
+            assert_eq!(view.pano_size, [w, h], "the recorded size is kept for the projection");
+            assert!((view.texture_scale() - 1.0 / factor as f32).abs() < 1e-6);
+        }
+        let halved = ViewFrame::decode(frame, 4096);
+        assert_eq!(halved.pano_image.unwrap().pixels[0], Color32::from_rgb(100, 100, 100));
+    }
+
+    #[test]
     fn box_filter_averages_blocks() {
         // 4x2 image, factor 2 -> 2x1: left block mean 10,20,30 / right block mean 100,0,50.
         let mut rgb = Vec::new();
@@ -153,6 +237,35 @@ mod tests {
         assert_eq!(image.pixels, [Color32::from_rgb(10, 20, 30), Color32::from_rgb(100, 0, 50)]);
         assert!(rgb_to_texture(4, 2, &rgb[1..], 2).is_none());
         assert!(rgb_to_texture(0, 0, &[], 2).is_none());
+    }
+
+    #[test]
+    fn ground_truth_is_resampled_onto_a_coarser_prediction_grid() {
+        // 4x4 cells of 0.5 m: row-major labels 0..16, the last row unobserved. The prediction's 2x2 cells of
+        // 1 m have centres (+-0.5, +-0.5), inside fine cells (1, 1), (1, 3), (3, 1), (3, 3).
+        let mut observed = vec![1u8; 16];
+        observed[12..].fill(0);
+        let gt = BevMap {
+            rows: 4,
+            cols: 4,
+            resolution_m: 0.5,
+            labels: (0..16).collect(),
+            observed,
+            ..Default::default()
+        };
+        let pred =
+            BevMap { rows: 2, cols: 2, resolution_m: 1.0, labels: vec![5, 7, 13, 0], ..Default::default() };
+        let on_pred = gt_on_grid_of(&gt, &pred).unwrap();
+        assert_eq!((on_pred.rows, on_pred.cols), (2, 2));
+        assert_eq!(on_pred.labels, [5, 7, 13, 15]);
+        assert_eq!(on_pred.observed, [1, 1, 0, 0]);
+        assert!(matches!(gt_on_grid_of(&gt, &gt).unwrap(), Cow::Borrowed(_)));
+        assert_eq!(cell_of(&gt, 0.5, 0.5), Some((1, 1)));
+        assert_eq!(cell_of(&gt, 1.01, 0.0), None);
+        // Scored over the prediction's observed cells: (5, 5) and (7, 7) agree.
+        let score = FrameScore::from_maps(0, 0, &gt, &pred).unwrap();
+        assert_eq!(score.confusion.total(), 2);
+        assert_eq!(score.confusion.count(5, 5) + score.confusion.count(7, 7), 2);
     }
 
     #[test]
