@@ -97,6 +97,9 @@ pub struct ViewerApp {
     session: Option<Session>,
     opening: Option<PathBuf>,
     error: Option<(PathBuf, String)>,
+    /// Damage of the open recording that left messages out (a truncated file, a skipped chunk), until
+    /// dismissed.
+    damaged: Option<(PathBuf, Vec<String>)>,
     timeline: Timeline,
     textures: TextureCache,
     replies_tx: Sender<Reply>,
@@ -127,13 +130,18 @@ impl std::fmt::Debug for ViewerApp {
 
 impl ViewerApp {
     pub fn new(cc: &eframe::CreationContext<'_>, startup: Startup) -> Self {
-        let mut persisted: Persisted = match (cc.storage, startup.fresh) {
+        Self::with_storage(&cc.egui_ctx, cc.storage, startup)
+    }
+
+    /// The app on `ctx`, with the settings remembered in `storage` (none: the defaults).
+    fn with_storage(ctx: &egui::Context, storage: Option<&dyn eframe::Storage>, startup: Startup) -> Self {
+        let mut persisted: Persisted = match (storage, startup.fresh) {
             (Some(storage), false) => eframe::get_value(storage, STORAGE_KEY).unwrap_or_default(),
             _ => Persisted::default(),
         };
         if startup.fresh {
             // egui's own remembered state (panel sizes) goes too.
-            cc.egui_ctx.memory_mut(|memory| *memory = Default::default());
+            ctx.memory_mut(|memory| *memory = Default::default());
         }
         let mut plugins = viewer_plugins::registry();
         for plugin in &mut plugins {
@@ -149,6 +157,7 @@ impl ViewerApp {
             session: None,
             opening: None,
             error: None,
+            damaged: None,
             timeline: Timeline::default(),
             textures: TextureCache::default(),
             replies_tx,
@@ -161,7 +170,7 @@ impl ViewerApp {
             jobs: Default::default(),
         };
         if let Some(path) = startup.file {
-            app.open(&cc.egui_ctx, path);
+            app.open(ctx, path);
         }
         app
     }
@@ -169,6 +178,7 @@ impl ViewerApp {
     fn open(&mut self, ctx: &egui::Context, path: PathBuf) {
         self.opening = Some(path.clone());
         self.error = None;
+        self.damaged = None;
         let ctx = ctx.clone();
         loader::open_in_background(path, self.replies_tx.clone(), move || ctx.request_repaint());
     }
@@ -192,6 +202,9 @@ impl ViewerApp {
                     match *result {
                         Ok(opened) => {
                             self.remember_recent(&path);
+                            if !opened.lossy_damage.is_empty() {
+                                self.damaged = Some((path.clone(), opened.lossy_damage.clone()));
+                            }
                             self.export.set_recording(&path, opened.recording.clone());
                             self.jobs.set_recording(&opened);
                             let wake_ctx = ctx.clone();
@@ -412,6 +425,32 @@ impl ViewerApp {
         );
     }
 
+    /// What opening had to work around, so that missing frames are explained (dismissable).
+    fn damage_panel(&mut self, ui: &mut Ui) {
+        let Some((path, damage)) = &self.damaged else { return };
+        let mut dismiss = false;
+        egui::Frame::new().fill(Color32::from_rgb(60, 50, 10)).inner_margin(8.0).corner_radius(4.0).show(
+            ui,
+            |ui| {
+                ui.horizontal(|ui| {
+                    ui.label(
+                        RichText::new("The recording is damaged; showing what could be read")
+                            .color(Color32::WHITE)
+                            .strong(),
+                    );
+                    ui.label(RichText::new(path.display().to_string()).monospace());
+                    dismiss = ui.button("Dismiss").clicked();
+                });
+                for reason in damage {
+                    ui.label(RichText::new(reason).color(Color32::from_rgb(255, 230, 150)));
+                }
+            },
+        );
+        if dismiss {
+            self.damaged = None;
+        }
+    }
+
     fn plugins_ui(&mut self, ui: &mut Ui) {
         let Self { plugins, persisted, session, timeline, textures, .. } = self;
         let empty = RecordingInfo::default();
@@ -446,14 +485,14 @@ impl ViewerApp {
             };
         let selection = &mut persisted.selection;
         if left {
-            egui::Panel::left("slot_left").resizable(true).default_size(330.0).show(ui, |ui| {
+            egui::Panel::left("slot_left").resizable(true).default_size(300.0).show(ui, |ui| {
                 egui::ScrollArea::vertical()
                     .id_salt("left_scroll")
                     .show(ui, |ui| show(ui, Slot::Left, selection, timeline));
             });
         }
         if right {
-            egui::Panel::right("slot_right").resizable(true).default_size(380.0).show(ui, |ui| {
+            egui::Panel::right("slot_right").resizable(true).default_size(340.0).show(ui, |ui| {
                 egui::ScrollArea::vertical()
                     .id_salt("right_scroll")
                     .show(ui, |ui| show(ui, Slot::Right, selection, timeline));
@@ -471,7 +510,8 @@ impl ViewerApp {
             );
         }
         if centre_left {
-            let width = ui.available_width() * 0.45;
+            // The BEV view beside it shows three maps side by side: give it the larger share.
+            let width = ui.available_width() * 0.36;
             egui::Panel::left("slot_centre_left").resizable(true).default_size(width).min_size(160.0).show(
                 ui,
                 |ui| {
@@ -535,6 +575,23 @@ fn save_png(path: &std::path::Path, image: &egui::ColorImage) -> Result<(), Stri
 
 impl eframe::App for ViewerApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        self.frame_logic(ctx);
+    }
+
+    fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
+        self.frame_ui(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        self.persisted.plugin_settings =
+            self.plugins.iter().map(|p| (p.id().to_owned(), p.save_settings())).collect();
+        eframe::set_value(storage, STORAGE_KEY, &self.persisted);
+    }
+}
+
+impl ViewerApp {
+    /// Once per frame before the UI: background replies, dropped files, playback, scheduling.
+    fn frame_logic(&mut self, ctx: &egui::Context) {
         self.drain(ctx);
         // Drag and drop opens the first dropped file.
         let dropped = ctx.input(|i| i.raw.dropped_files.first().map(|f| f.path().to_owned()));
@@ -561,7 +618,8 @@ impl eframe::App for ViewerApp {
         self.screenshot(ctx);
     }
 
-    fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
+    /// The window's contents.
+    fn frame_ui(&mut self, ui: &mut Ui) {
         egui::Panel::top("menu").show(ui, |ui| self.menu(ui));
         let loading = self
             .session
@@ -579,9 +637,11 @@ impl eframe::App for ViewerApp {
         if let Some(index) = seek {
             self.seek(index);
         }
-        if self.error.is_some() || self.opening.is_some() || self.session.is_none() {
+        if self.error.is_some() || self.damaged.is_some() || self.opening.is_some() || self.session.is_none()
+        {
             egui::Panel::top("status").show(ui, |ui| {
                 self.error_panel(ui);
+                self.damage_panel(ui);
                 if let Some(path) = &self.opening {
                     ui.horizontal(|ui| {
                         ui.spinner();
@@ -606,14 +666,6 @@ impl eframe::App for ViewerApp {
         }
     }
 
-    fn save(&mut self, storage: &mut dyn eframe::Storage) {
-        self.persisted.plugin_settings =
-            self.plugins.iter().map(|p| (p.id().to_owned(), p.save_settings())).collect();
-        eframe::set_value(storage, STORAGE_KEY, &self.persisted);
-    }
-}
-
-impl ViewerApp {
     fn seek(&mut self, index: usize) {
         if self.timeline.is_empty() {
             return;
@@ -621,5 +673,99 @@ impl ViewerApp {
         self.timeline.current = index.min(self.timeline.len() - 1);
         self.persisted.playback.clock_s = self.timeline.seconds_of(self.timeline.current);
         self.schedule();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use egui_kittest::Harness;
+    use egui_kittest::kittest::Queryable as _;
+
+    use super::*;
+
+    /// The window on `path`, stepped until a label containing `wanted` shows (or about 30 s pass).
+    fn open_and_wait_for(path: &Path, wanted: &str) -> Harness<'static, ViewerApp> {
+        let startup = Startup {
+            file: None,
+            first_frame: 0,
+            screenshot: None,
+            cache_bytes: 64 << 20,
+            workers: 1,
+            fresh: true,
+        };
+        let app = ViewerApp::with_storage(&egui::Context::default(), None, startup);
+        let mut h = Harness::builder().with_size(egui::vec2(1200.0, 800.0)).build_ui_state(
+            |ui, app: &mut ViewerApp| {
+                app.frame_logic(ui.ctx());
+                app.frame_ui(ui);
+            },
+            app,
+        );
+        let ctx = h.ctx.clone();
+        h.state_mut().open(&ctx, path.to_owned());
+        for _ in 0..1500 {
+            h.step();
+            if h.query_by_label_contains(wanted).is_some() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        h
+    }
+
+    fn sample_walk() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(super::super::SAMPLE_WALK)
+    }
+
+    /// Writes `bytes` to `dir/name`.
+    fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_non_mcap_file_shows_the_error_panel_with_the_reason() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_file(dir.path(), "notes.mcap", b"these are not the bytes of a recording\n");
+        let h = open_and_wait_for(&path, "Could not open the recording");
+        h.get_by_label("Could not open the recording");
+        h.get_by_label_contains("not an MCAP file");
+        h.get_by_label(&path.display().to_string());
+        assert!(h.state().session.is_none());
+        assert_eq!(h.state().error.as_ref().map(|(p, _)| p), Some(&path));
+    }
+
+    #[test]
+    fn a_file_cut_before_its_first_message_shows_the_error_panel_with_the_reason() {
+        let walk = std::fs::read(sample_walk()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_file(dir.path(), "cut.mcap", &walk[..200]);
+        let h = open_and_wait_for(&path, "Could not open the recording");
+        h.get_by_label("Could not open the recording");
+        // The reason names the damage, not only the missing panorama topic.
+        let reason = &h.state().error.as_ref().expect("an error").1;
+        assert!(
+            reason.starts_with("truncated: recovered the first") && reason.contains("/pano/image"),
+            "{reason}"
+        );
+        h.get_by_label(reason);
+        assert!(h.state().session.is_none());
+    }
+
+    #[test]
+    fn a_truncated_walk_opens_what_it_can_and_says_it_is_damaged() {
+        let walk = std::fs::read(sample_walk()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_file(dir.path(), "half.mcap", &walk[..walk.len() / 2]);
+        let h = open_and_wait_for(&path, "showing what could be read");
+        h.get_by_label("The recording is damaged; showing what could be read");
+        h.get_by_label_contains("truncated: recovered the first");
+        assert!(h.state().error.is_none());
+        let frames = h.state().timeline.len();
+        assert!(frames > 0, "the readable half keeps its frames");
+        assert!(h.query_by_label("Could not open the recording").is_none());
     }
 }

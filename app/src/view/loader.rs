@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
 
-use recording::file::Recording;
+use recording::file::{Damage, Recording};
 use recording::frames::{self, FrameIndex, Topics};
 use recording::msgs::{BevMap, decode::Decoded};
 use recording::tf::TfBuffer;
@@ -24,7 +24,10 @@ pub struct Opened {
     pub frames: Arc<FrameIndex>,
     pub tf: Arc<TfBuffer>,
     pub topics: Vec<TopicRow>,
+    /// Everything opening had to work around.
     pub damage: Vec<String>,
+    /// The part of `damage` that leaves messages out (all but a summary rebuilt by a linear scan).
+    pub lossy_damage: Vec<String>,
 }
 
 impl std::fmt::Debug for Opened {
@@ -37,9 +40,21 @@ impl std::fmt::Debug for Opened {
 pub fn open(path: &Path) -> Result<Opened, String> {
     let recording = Recording::open(path).map_err(|e| e.to_string())?;
     let topics_cfg = Topics::default();
-    let frames = FrameIndex::build(&recording, &topics_cfg, 50_000_000).map_err(|e| e.to_string())?;
+    let damage: Vec<String> = recording.report().damage.iter().map(|d| d.to_string()).collect();
+    let lossy_damage = recording
+        .report()
+        .damage
+        .iter()
+        .filter(|d| !matches!(d, Damage::BadSummary { .. }))
+        .map(|d| d.to_string())
+        .collect();
+    // In a truncated or corrupt file the damage is why, not a missing topic.
+    let explain =
+        |reason: String| if damage.is_empty() { reason } else { format!("{} ({reason})", damage.join("; ")) };
+    let frames =
+        FrameIndex::build(&recording, &topics_cfg, 50_000_000).map_err(|e| explain(e.to_string()))?;
     if frames.is_empty() {
-        return Err(format!("no panorama messages on {}", topics_cfg.pano.join(" or ")));
+        return Err(explain(format!("no panorama messages on {}", topics_cfg.pano.join(" or "))));
     }
     let tf = frames::load_transforms(&recording, &topics_cfg).map_err(|e| format!("transforms: {e}"))?;
     let topics = recording
@@ -60,7 +75,6 @@ pub fn open(path: &Path) -> Result<Opened, String> {
             }
         })
         .collect();
-    let damage = recording.report().damage.iter().map(|d| format!("{d:?}")).collect();
     Ok(Opened {
         path: path.to_owned(),
         recording: Arc::new(recording),
@@ -68,6 +82,7 @@ pub fn open(path: &Path) -> Result<Opened, String> {
         tf: Arc::new(tf),
         topics,
         damage,
+        lossy_damage,
     })
 }
 
