@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 use anyhow::{Context as _, Result, ensure};
 use glam::DVec3;
 use humanoidpano::Isometry3;
+use humanoidpano::bev::BevGrid;
 use humanoidpano::synth::raycast::Ray;
 use humanoidpano::synth::{BevSpec, SynthConfig, World};
 use recording::msgs::decode::{Decoded, decode_message};
@@ -21,7 +22,7 @@ fn world(seed: u64, seconds: f64, drift_deg: f64) -> World {
         seed,
         duration_s: seconds,
         drift_deg,
-        bev: BevSpec { rows: 80, cols: 80, resolution_m: 0.05, ..BevSpec::default() },
+        bev: BevSpec { grid: BevGrid { rows: 80, cols: 80, resolution_m: 0.05 }, ..BevSpec::default() },
         ..SynthConfig::default()
     };
     World::new(config).unwrap()
@@ -254,8 +255,9 @@ fn lidar_points_lie_on_scene_surfaces_within_the_noise() -> Result<()> {
     Ok(())
 }
 
-/// Every observed cell's reference point (centre x, y at the cell's height, Eq. 2's P) seen from the camera
-/// lies on a surface of the cell's class.
+/// Every observed cell's reference point P (centre x, y at the cell's height, Eq. 2) seen from the camera:
+/// the camera ray towards P hits a surface of the cell's class, and hits it at P (the box it enters holds
+/// P); P is the top of the scene at the cell centre (nothing just above it, up to the clip).
 #[test]
 fn bev_labels_are_the_surface_hit_at_each_reference_point() -> Result<()> {
     let f = fixture();
@@ -267,15 +269,22 @@ fn bev_labels_are_the_surface_hit_at_each_reference_point() -> Result<()> {
             _ => anyhow::bail!("not a BevMap"),
         })
         .collect::<Result<_>>()?;
-    let spec = f.world.config.bev;
-    let (mut observed, mut matched, mut classes) = (0usize, 0usize, std::collections::BTreeSet::new());
-    for (k, map) in maps.iter().enumerate().step_by(3) {
+    ensure!(maps.len() == 10);
+    let z_clip_m = f.world.config.bev.z_clip_m;
+    let boxes: Vec<_> = f.world.scene.boxes.iter().map(|b| b.aabb).collect();
+    let (mut observed, mut mismatched, mut classes) = (0usize, Vec::new(), std::collections::BTreeSet::new());
+    for (k, map) in maps.iter().enumerate() {
         ensure!(map.rows == 80 && map.cols == 80 && (map.resolution_m - 0.05).abs() < 1e-6);
-        let stamp = f.world.frame_stamp_ns(k);
-        let odom_from_pano = f.world.odom_from_pano(stamp);
+        let grid = BevGrid::new(map.rows, map.cols, map.resolution_m)?;
+        let odom_from_pano = f.world.odom_from_pano(f.world.frame_stamp_ns(k));
         let odom_from_bev = map.parent_from_bev.context("BEV pose")?;
-        ensure!(odom_from_bev.translation.distance(odom_from_pano.translation) < 1e-9);
-        let camera = odom_from_pano.translation;
+        // `bev`: at the camera centre, gravity-aligned, with the camera's yaw.
+        let camera = odom_from_bev.translation;
+        ensure!(camera.distance(odom_from_pano.translation) < 1e-9);
+        let ((yaw, pitch, roll), (pano_yaw, _, _)) =
+            (odom_from_bev.yaw_pitch_roll(), odom_from_pano.yaw_pitch_roll());
+        ensure!(pitch.abs() < 1e-9 && roll.abs() < 1e-9 && (yaw - pano_yaw).abs() < 1e-9);
+        let mut frame_observed = 0;
         for row in 0..map.rows {
             for col in 0..map.cols {
                 let i = map.index(row, col).context("index")?;
@@ -283,28 +292,47 @@ fn bev_labels_are_the_surface_hit_at_each_reference_point() -> Result<()> {
                     ensure!(map.labels[i] == 0 && map.heights[i].is_nan());
                     continue;
                 }
-                observed += 1;
-                let (x, y) = spec.cell_centre(row, col);
-                let reference = odom_from_bev.transform_point(DVec3::new(x, y, map.heights[i] as f64));
+                frame_observed += 1;
+                let height_m = map.heights[i];
+                ensure!(height_m <= z_clip_m, "cell ({row}, {col}) height {height_m} above the clip");
+                let (x, y) = grid.cell_centre_f64(row as f64, col as f64);
+                let reference = odom_from_bev.transform_point(DVec3::new(x, y, height_m as f64));
                 let towards = reference - camera;
                 let ray = Ray::new(camera.as_vec3(), towards.as_vec3());
                 let hit = f.world.scene.cast(&ray, 1e-4, 50.0).context("reference ray escapes")?;
                 classes.insert(map.labels[i]);
-                if hit.material.class_id == map.labels[i] {
-                    matched += 1;
+                if hit.material.class_id != map.labels[i] {
+                    mismatched.push((k, row, col, map.labels[i], hit.material.class_id));
+                }
+                let p = reference.as_vec3();
+                let entered = boxes[hit.hit.box_index as usize];
+                let slack = glam::Vec3::splat(1e-3);
+                ensure!(
+                    p.cmpge(entered.min - slack).all() && p.cmple(entered.max + slack).all(),
+                    "frame {k} cell ({row}, {col}): the ray at P hits {:?} {} m before P",
+                    hit.hit.point,
+                    towards.length() - hit.hit.distance_m as f64
+                );
+                if (height_m as f64) < z_clip_m as f64 - 0.01 {
+                    let above = p + glam::Vec3::new(0.0, 0.0, 0.01);
+                    ensure!(
+                        !boxes.iter().any(|b| b.contains(above)),
+                        "frame {k} cell ({row}, {col}): P is not the top"
+                    );
                 }
             }
         }
+        ensure!(frame_observed > 1500, "frame {k}: {frame_observed} of 6400 cells observed");
+        observed += frame_observed;
     }
-    let share = matched as f64 / observed as f64;
-    eprintln!(
-        "BEV: {observed} observed cells, {share:.4} match the surface at their reference point, classes {classes:?}"
+    eprintln!("BEV: {observed} observed cells, {} mismatched, classes {classes:?}", mismatched.len());
+    ensure!(
+        mismatched.is_empty(),
+        "{} of {observed} cells: (frame, row, col, label, hit) {:?}",
+        mismatched.len(),
+        &mismatched[..mismatched.len().min(10)]
     );
-    ensure!(observed > 4000, "{observed} observed cells");
-    // The rest straddle an object's edge: their top-most point is not at the cell centre, so the ray to the
-    // centre passes the object (0.5 % at 5 cm cells).
-    ensure!(share > 0.99, "{share}");
-    ensure!(classes.len() >= 3 && classes.contains(&2), "{classes:?}");
+    ensure!(classes.len() >= 3 && classes.contains(&2) && classes.contains(&1), "{classes:?}");
     Ok(())
 }
 
@@ -427,36 +455,145 @@ fn drift_is_recorded_per_frame() -> Result<()> {
     Ok(())
 }
 
-/// The committed sample walks: every message decodes, the panorama is large and not blank.
+/// The world a synthetic recording was made from, rebuilt from its `hpano.synth` and `hpano.truth` metadata.
+fn world_of(recording: &recording::file::Recording) -> Result<World> {
+    let synth = recording.metadata_named(rec::SYNTH_METADATA).context("hpano.synth metadata")?;
+    let truth = recording.metadata_named(rec::TRUTH_METADATA).context("hpano.truth metadata")?;
+    let get = |key: &str| synth.get(key).with_context(|| format!("hpano.synth {key}"));
+    let config = SynthConfig {
+        seed: get("seed")?.parse()?,
+        duration_s: get("seconds")?.parse()?,
+        frame_rate_hz: get("frame_rate_hz")?.parse()?,
+        drift_deg: truth.get("drift_deg").context("hpano.truth drift_deg")?.parse()?,
+        lidar: humanoidpano::synth::Mid360 {
+            points_per_second: get("lidar_points_per_second")?.parse()?,
+            ..Default::default()
+        },
+        bev: BevSpec {
+            grid: BevGrid::new(
+                get("bev_rows")?.parse()?,
+                get("bev_cols")?.parse()?,
+                get("bev_resolution_m")?.parse()?,
+            )?,
+            z_clip_m: get("bev_z_clip_m")?.parse()?,
+        },
+    };
+    Ok(World::new(config)?)
+}
+
+/// The committed sample walks, read the way `hpano info` reads them (`recording::file` and
+/// `frames::decode`): every message of every topic present decodes to its typed message (whatever topics
+/// later tools add, such as predictions and SDA traces), the default topics are there, and the panorama is
+/// not blank: its brightness varies, it is the rendering of the recorded world, and several classes cover
+/// visible parts of it in distinguishable colours.
 #[test]
 fn sample_logs_decode_completely() -> Result<()> {
+    use recording::frames;
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sample_logs");
     let mut total_bytes = 0u64;
+    for entry in std::fs::read_dir(&dir)? {
+        total_bytes += entry?.metadata()?.len();
+    }
+    // The budget for the bundled recordings, later additions included.
+    ensure!(total_bytes < 40_000_000, "sample_logs/ takes {total_bytes} bytes");
     for name in ["walk_clean.mcap", "walk_miscalibrated.mcap"] {
         let path = dir.join(name);
-        total_bytes += std::fs::metadata(&path).with_context(|| path.display().to_string())?.len();
-        let (all, metadata) = messages(&path)?;
-        for m in &all {
-            let decoded = decode(m).with_context(|| format!("{name} {}", m.topic))?;
-            ensure!(!matches!(decoded, Decoded::Generic(_)), "{name}: {} decodes only generically", m.topic);
+        let recording =
+            recording::file::Recording::open(&path).with_context(|| path.display().to_string())?;
+        ensure!(recording.report().damage.is_empty(), "{name}: {:?}", recording.report().damage);
+        let mut counts = BTreeMap::new();
+        for (index, channel) in recording.channels().iter().enumerate() {
+            let messages = recording.messages(index as u32);
+            ensure!(
+                !messages.is_empty() && messages.len() as u64 == channel.message_count,
+                "{name} {}: {} messages indexed of {}",
+                channel.topic,
+                messages.len(),
+                channel.message_count
+            );
+            for message in messages {
+                let raw = recording.read(message).with_context(|| format!("{name} {}", channel.topic))?;
+                let decoded = frames::decode(&raw).with_context(|| format!("{name} {}", channel.topic))?;
+                ensure!(
+                    !matches!(decoded, Decoded::Generic(_)),
+                    "{name}: {} ({}) decodes only generically",
+                    channel.topic,
+                    channel.schema_name()
+                );
+            }
+            counts.insert(channel.topic.clone(), messages.len());
         }
-        let images = on(&all, rec::PANO_TOPIC);
-        ensure!(images.len() >= 100, "{name}: {} panoramas (10 s at 10 Hz expected)", images.len());
-        let Decoded::CompressedImage(image) = decode(images[images.len() / 2])? else {
-            anyhow::bail!("image")
-        };
-        let rgb = image::load_from_memory(image.data)?.to_rgb8();
-        ensure!(rgb.width() >= 1024 && rgb.height() * 2 == rgb.width());
-        let lum: Vec<f64> = rgb.pixels().map(|p| p[1] as f64).collect();
-        let mean = lum.iter().sum::<f64>() / lum.len() as f64;
-        let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
-        ensure!(var > 200.0, "{name}: blank panorama (variance {var})");
-        ensure!(metadata[rec::TRUTH_METADATA].contains_key("pano_from_lidar"));
+        let count = |topic: &str| counts.get(topic).copied().unwrap_or(0);
+        let frames_n = count(rec::PANO_TOPIC);
+        ensure!(frames_n >= 100, "{name}: {frames_n} panoramas (10 s at 10 Hz expected)");
         ensure!(
-            on(&all, rec::BEV_GT_TOPIC).len() == images.len()
-                && on(&all, rec::LIDAR_TOPIC).len() == images.len()
+            count(rec::LIDAR_TOPIC) == frames_n && count(rec::BEV_GT_TOPIC) == frames_n,
+            "{name}: {counts:?}"
         );
+        ensure!(
+            count(rec::TF_STATIC_TOPIC) == 1 && count(rec::TF_TOPIC) >= 10 * frames_n,
+            "{name}: {counts:?}"
+        );
+        ensure!(
+            recording.metadata_named(rec::TRUTH_METADATA).is_some_and(|t| t.contains_key("pano_from_lidar"))
+        );
+
+        let world = world_of(&recording)?;
+        ensure!(world.frame_count() == frames_n, "{name}: metadata describe {} frames", world.frame_count());
+        let (pano_channel, _) = recording.channel_by_topic(rec::PANO_TOPIC).context("panorama topic")?;
+        for k in [frames_n / 5, 4 * frames_n / 5] {
+            let raw = recording.read(&recording.messages(pano_channel)[k])?;
+            let Decoded::CompressedImage(image) = frames::decode(&raw)? else { anyhow::bail!("image") };
+            let rgb = image::load_from_memory(image.data)?.to_rgb8();
+            let (w, h) = rgb.dimensions();
+            ensure!(w >= 1024 && h * 2 == w, "{name}: {w} x {h}");
+            let lum: Vec<f64> = rgb
+                .pixels()
+                .map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64)
+                .collect();
+            let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+            let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
+            ensure!(
+                (30.0..220.0).contains(&mean) && var > 200.0,
+                "{name} frame {k}: mean {mean} variance {var}"
+            );
+            // The picture is the world's rendering of that frame (JPEG losses aside)...
+            let pano = world.render_panorama(k, w);
+            let diff =
+                rgb.as_raw().iter().zip(&pano.rgb).map(|(&a, &b)| (a as f64 - b as f64).abs()).sum::<f64>()
+                    / pano.rgb.len() as f64;
+            ensure!(diff < 6.0, "{name} frame {k}: the JPEG differs from the rendering by {diff} levels");
+            // ...in which several classes each cover a visible part, in colours that tell them apart.
+            let mut sums = [[0f64; 4]; 21];
+            for (c, p) in pano.class_ids.iter().zip(rgb.pixels()) {
+                let s = &mut sums[*c as usize];
+                for (sum, v) in s.iter_mut().zip(p.0) {
+                    *sum += v as f64;
+                }
+                s[3] += 1.0;
+            }
+            let visible: Vec<(usize, [f64; 3])> = sums
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s[3] >= 0.01 * lum.len() as f64)
+                .map(|(c, s)| (c, [s[0] / s[3], s[1] / s[3], s[2] / s[3]]))
+                .collect();
+            let distinct = visible
+                .iter()
+                .enumerate()
+                .filter(|(i, (_, a))| {
+                    visible[..*i]
+                        .iter()
+                        .all(|(_, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f64>() > 12.0)
+                })
+                .count();
+            eprintln!(
+                "{name} frame {k}: luminance {mean:.1} +- {:.1}, JPEG - render {diff:.2}, classes {:?}, {distinct} distinct colours",
+                var.sqrt(),
+                visible.iter().map(|(c, _)| *c).collect::<Vec<_>>()
+            );
+            ensure!(visible.len() >= 5 && distinct >= 4, "{name} frame {k}: classes {visible:?}");
+        }
     }
-    ensure!(total_bytes < 25_000_000, "sample walks take {total_bytes} bytes");
     Ok(())
 }

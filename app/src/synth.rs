@@ -4,6 +4,7 @@
 use anyhow::{Context as _, bail};
 use glam::DVec3;
 use humanoidpano::Isometry3;
+use humanoidpano::bev::BevGrid;
 use humanoidpano::synth::{BevSpec, MAX_DURATION_S, Mid360, SynthConfig, World};
 use recording::synth::{MAX_PANO_WIDTH, RecordOptions, record};
 
@@ -115,9 +116,7 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
         drift_deg: args.drift_deg,
         lidar: Mid360 { points_per_second: args.lidar_rate, ..Mid360::default() },
         bev: BevSpec {
-            rows: args.bev_cells,
-            cols: args.bev_cells,
-            resolution_m: args.bev_res,
+            grid: BevGrid { rows: args.bev_cells, cols: args.bev_cells, resolution_m: args.bev_res as f32 },
             ..BevSpec::default()
         },
         ..SynthConfig::default()

@@ -14,8 +14,7 @@ fn render(c: &mut Criterion) {
     group.bench_function("panorama_1024x512", |b| b.iter(|| world.render_panorama(5, 1024)));
     group.bench_function("panorama_2048x1024", |b| b.iter(|| world.render_panorama(5, 2048)));
     group.bench_function("mid360_scan_20k", |b| b.iter(|| world.lidar_scan(5)));
-    let pano = world.render_panorama(5, 1024);
-    group.bench_function("bev_truth_200x200_from_1024", |b| b.iter(|| world.bev_truth(5, &pano)));
+    group.bench_function("bev_truth_200x200", |b| b.iter(|| world.bev_truth(5)));
     group.bench_function("world_new", |b| b.iter(make_world));
     group.finish();
 }

@@ -154,9 +154,9 @@ fn bev_message(truth: &BevTruth, stamp_ns: u64, odom_from_bev: Isometry3) -> Bev
         header: Header { stamp_ns, frame_id: frames::ODOM.to_owned() },
         map_frame_id: frames::BEV.to_owned(),
         parent_from_bev: Some(odom_from_bev),
-        rows: truth.spec.rows,
-        cols: truth.spec.cols,
-        resolution_m: truth.spec.resolution_m as f32,
+        rows: truth.spec.grid.rows,
+        cols: truth.spec.grid.cols,
+        resolution_m: truth.spec.grid.resolution_m,
         labels: truth.labels.clone(),
         observed: truth.observed.iter().map(|&o| u8::from(o)).collect(),
         heights: truth.heights_m.clone(),
@@ -214,9 +214,9 @@ pub fn record(
         ("frame_rate_hz".to_owned(), config.frame_rate_hz.to_string()),
         ("pano_width".to_owned(), options.pano_width.to_string()),
         ("jpeg_quality".to_owned(), options.jpeg_quality.to_string()),
-        ("bev_rows".to_owned(), config.bev.rows.to_string()),
-        ("bev_cols".to_owned(), config.bev.cols.to_string()),
-        ("bev_resolution_m".to_owned(), config.bev.resolution_m.to_string()),
+        ("bev_rows".to_owned(), config.bev.grid.rows.to_string()),
+        ("bev_cols".to_owned(), config.bev.grid.cols.to_string()),
+        ("bev_resolution_m".to_owned(), config.bev.grid.resolution_m.to_string()),
         ("bev_z_clip_m".to_owned(), config.bev.z_clip_m.to_string()),
         ("lidar_points_per_second".to_owned(), config.lidar.points_per_second.to_string()),
         ("scene".to_owned(), format!("{:?}, {} rooms", world.scene.kind, world.scene.rooms.len())),
@@ -241,7 +241,7 @@ pub fn record(
         let stamp = world.frame_stamp_ns(k);
         let pano = world.render_panorama(k, width);
         let scan = world.lidar_scan(k);
-        let bev = world.bev_truth(k, &pano);
+        let bev = world.bev_truth(k);
         let jpeg = encode_jpeg(&pano.rgb, width, height, options.jpeg_quality)?;
         // /tf up to and including this frame's stamp, so a reader can interpolate the pose of every message.
         while next_tf_ns <= stamp {
@@ -277,8 +277,7 @@ pub fn record(
             pose: Isometry3::IDENTITY,
         };
         writer.write(LIDAR_TOPIC, &cloud, stamp)?;
-        let odom_from_bev = world.odom_from_pano(stamp) * world.bev_from_pano(stamp).inverse();
-        writer.write(BEV_GT_TOPIC, &bev_message(&bev, stamp, odom_from_bev), stamp)?;
+        writer.write(BEV_GT_TOPIC, &bev_message(&bev, stamp, world.odom_from_bev(stamp)), stamp)?;
         if config.drift_deg > 0.0 {
             let msg = TfMessage {
                 transforms: vec![tf(stamp, frames::PANO, frames::LIDAR, world.pano_from_lidar(stamp))],

@@ -75,15 +75,15 @@ impl SynthConfig {
         if !(self.drift_deg >= 0.0 && self.drift_deg <= 20.0) {
             return bad("drift amplitude (degrees, 0 ..= 20)", self.drift_deg.to_string());
         }
-        let b = &self.bev;
+        let b = &self.bev.grid;
         if b.rows == 0 || b.cols == 0 || b.rows > 4096 || b.cols > 4096 {
             return bad("BEV grid (1 ..= 4096 cells a side)", format!("{} x {}", b.rows, b.cols));
         }
         if !(b.resolution_m >= 0.001 && b.resolution_m <= 1.0) {
             return bad("BEV resolution (metres, 0.001 ..= 1)", b.resolution_m.to_string());
         }
-        if !(b.z_clip_m.is_finite()) {
-            return bad("BEV z clip", b.z_clip_m.to_string());
+        if !(self.bev.z_clip_m.is_finite()) {
+            return bad("BEV z clip", self.bev.z_clip_m.to_string());
         }
         if !(1_000..=2_000_000).contains(&self.lidar.points_per_second) || self.lidar.lines == 0 {
             return bad("LiDAR rate (points/s, 1000 ..= 2000000)", self.lidar.points_per_second.to_string());
@@ -180,6 +180,11 @@ impl World {
         bev_truth::bev_from_pano(&self.odom_from_pano(stamp_ns))
     }
 
+    /// Pose of the `bev` frame (the camera centre, gravity-aligned, the camera's yaw).
+    pub fn odom_from_bev(&self, stamp_ns: u64) -> Isometry3 {
+        self.odom_from_pano(stamp_ns) * self.bev_from_pano(stamp_ns).inverse()
+    }
+
     /// The panorama of frame `k` at `width` x `width / 2`.
     pub fn render_panorama(&self, k: usize, width: u32) -> Panorama {
         let stamp = self.frame_stamp_ns(k);
@@ -202,8 +207,8 @@ impl World {
         )
     }
 
-    /// BEV ground truth of frame `k` from its panorama.
-    pub fn bev_truth(&self, k: usize, pano: &Panorama) -> BevTruth {
-        bev_truth::bev_truth(pano, &self.bev_from_pano(self.frame_stamp_ns(k)), self.config.bev)
+    /// BEV ground truth of frame `k` (from the scene, seen from the camera at the frame's stamp).
+    pub fn bev_truth(&self, k: usize) -> BevTruth {
+        bev_truth::bev_truth(&self.scene, &self.odom_from_bev(self.frame_stamp_ns(k)), self.config.bev)
     }
 }

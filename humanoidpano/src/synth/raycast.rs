@@ -34,6 +34,11 @@ impl Aabb {
         self.min.is_finite() && self.max.is_finite() && self.min.cmplt(self.max).all()
     }
 
+    /// Whether `point` lies inside the box or on its surface.
+    pub fn contains(&self, point: Vec3) -> bool {
+        point.cmpge(self.min).all() && point.cmple(self.max).all()
+    }
+
     /// Euclidean distance from `point` to the box's surface (zero on it; inside, the distance to the
     /// nearest face).
     pub fn distance_to_surface(&self, point: Vec3) -> f32 {
@@ -165,6 +170,38 @@ impl Bvh {
             true
         });
         found
+    }
+
+    /// Whether `point` lies inside (or on) any box.
+    pub fn contains(&self, point: Vec3) -> bool {
+        if self.nodes.is_empty() {
+            return false;
+        }
+        let mut stack = [0u32; STACK_DEPTH];
+        let mut depth = 1;
+        while depth > 0 {
+            depth -= 1;
+            let index = stack[depth];
+            let node = &self.nodes[index as usize];
+            if !node.bounds.contains(point) {
+                continue;
+            }
+            if node.count > 0 {
+                let first = node.first_or_right as usize;
+                let leaf = &self.order[first..first + node.count as usize];
+                if leaf.iter().any(|&i| self.boxes[i as usize].contains(point)) {
+                    return true;
+                }
+                continue;
+            }
+            for child in [index + 1, node.first_or_right] {
+                if depth < STACK_DEPTH {
+                    stack[depth] = child;
+                    depth += 1;
+                }
+            }
+        }
+        false
     }
 
     /// Visits entered boxes nearer than `limit` (which shrinks to each hit); `on_hit` returns true to stop.
@@ -336,6 +373,7 @@ mod tests {
                 other => panic!("disagree: {other:?}"),
             }
             assert_eq!(brute.is_some(), bvh.occluded(&ray, 1e-4, 50.0));
+            assert_eq!(bvh.contains(origin), boxes.iter().any(|b| b.contains(origin)), "{origin}");
         }
     }
 

@@ -178,6 +178,19 @@ impl Scene {
         self.bvh.occluded(ray, t_min, t_max)
     }
 
+    /// Top of the scene on the vertical line through (x, y), cut off at `z_max`: `z_max` where that point is
+    /// inside (or on) a box, else the top face of the highest box below it; `None` where no box is below.
+    pub fn top_below(&self, x: f32, y: f32, z_max: f32) -> Option<f32> {
+        let start = Vec3::new(x, y, z_max);
+        if self.bvh.contains(start) {
+            return Some(z_max);
+        }
+        let down = Ray { origin: start, direction: Vec3::NEG_Z };
+        let hit = self.bvh.cast(&down, 0.0, f32::MAX)?;
+        let top = self.bvh.boxes().get(hit.box_index as usize)?.max.z;
+        Some(top.min(z_max))
+    }
+
     /// Linear albedo of the surface at a hit (texture evaluated on the face's plane).
     pub fn albedo_at(&self, hit: &SurfaceHit<'_>) -> Vec3 {
         let Some(scene_box) = self.boxes.get(hit.hit.box_index as usize) else {
