@@ -1,20 +1,24 @@
-//! Model speed: the tiny forward pass per frame on CPU, and the SDA kernel alone on the paper's grid
-//! (250 000 queries x 4 heads x 2 points) for comparison with `scripts/torch_reference.py bench`.
+//! Model speed: the tiny forward pass per frame on CPU (with its stages: backbone, view transform, decoder),
+//! one tiny training step, and the SDA kernel alone on the paper's grid (250 000 queries x 4 heads x 2
+//! points) for comparison with `scripts/torch_reference.py bench`.
+//!
+//! On a shared machine wall time mostly measures the other processes; the `model_cpu` group reports the
+//! CPU time the process itself spent per iteration (Linux schedstat, summed over its threads; run it with
+//! `RAYON_NUM_THREADS=1` for the single-core cost).
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
+use std::time::{Duration, Instant};
+
 use criterion::{Criterion, criterion_group, criterion_main};
 use humanoidpano::geometry::Isometry3;
 use humanoidpano::model::input::BevQueries;
 use humanoidpano::model::sampler::{SamplerPadding, sda_sample};
+use humanoidpano::model::train::{Example, Trainer, TrainerParams, one_hot_targets};
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 
-fn tiny_forward(c: &mut Criterion) {
-    let dev = Device::Cpu;
-    let cfg = ModelConfig::tiny();
-    let varmap = VarMap::new();
-    let model = HumanoidPano::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
-    // A room-like set of observed cells: floor everywhere within 4.5 m, walls on a 4 m square.
+/// A room-like set of observed cells: floor everywhere within 4.5 m, walls on a 4 m square.
+fn room_queries(cfg: &ModelConfig) -> BevQueries {
     let mut pts = Vec::new();
     for i in 0..400 {
         for j in 0..400 {
@@ -28,14 +32,90 @@ fn tiny_forward(c: &mut Criterion) {
             }
         }
     }
-    let queries = BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY).unwrap();
+    BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY).unwrap()
+}
+
+/// CPU time of this process so far (sum of its threads' run time), if the kernel reports it.
+fn process_cpu_time() -> Option<Duration> {
+    let mut total = 0u64;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let stat = std::fs::read_to_string(task.ok()?.path().join("schedstat")).ok()?;
+        total += stat.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(Duration::from_nanos(total))
+}
+
+/// Runs `f` `iters` times; returns the CPU time it took (wall time where schedstat is missing).
+fn cpu_time_of(iters: u64, mut f: impl FnMut()) -> Duration {
+    let (cpu0, wall0) = (process_cpu_time(), Instant::now());
+    for _ in 0..iters {
+        f();
+    }
+    match (cpu0, process_cpu_time()) {
+        (Some(a), Some(b)) => b.saturating_sub(a),
+        _ => wall0.elapsed(),
+    }
+}
+
+fn tiny_forward(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    let cfg = ModelConfig::tiny();
+    let varmap = VarMap::new();
+    let model = HumanoidPano::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
+    let queries = room_queries(&cfg);
     let qs = [queries.to_query_set(&dev).unwrap()];
     let images =
         Tensor::randn(0f32, 1.0, (1, cfg.input_channels(), cfg.image_height, cfg.image_width), &dev).unwrap();
+    let features = model.features(&images, false).unwrap();
+    let (_, e, fh, fw) = features.dims4().unwrap();
+    let flat = features.flatten_from(2).unwrap().transpose(1, 2).unwrap().contiguous().unwrap();
+    let (rows, cols) = (cfg.grid.rows, cfg.grid.cols);
+    let bev_query = Tensor::zeros((1, rows * cols, e), DType::F32, &dev).unwrap();
+    let memory = Tensor::randn(0f32, 1.0, (1, rows, cols, e), &dev).unwrap();
     let mut group = c.benchmark_group("model");
     group.sample_size(20);
     group.bench_function(format!("tiny_forward_{}_queries", queries.len()), |b| {
         b.iter(|| model.forward(&images, &qs, false).unwrap())
+    });
+    group.bench_function("tiny_stage_backbone", |b| b.iter(|| model.features(&images, false).unwrap()));
+    group.bench_function("tiny_stage_view_transform", |b| {
+        b.iter(|| model.encoder.forward(&bev_query, &flat, &qs, (fh, fw), false).unwrap())
+    });
+    group.bench_function("tiny_stage_decoder", |b| b.iter(|| model.decoder.forward(&memory, false).unwrap()));
+    group.finish();
+    let mut group = c.benchmark_group("model_cpu");
+    group.sample_size(10);
+    group.bench_function("tiny_forward", |b| {
+        b.iter_custom(|n| cpu_time_of(n, || drop(model.forward(&images, &qs, false).unwrap())))
+    });
+    group.bench_function("tiny_stage_backbone", |b| {
+        b.iter_custom(|n| cpu_time_of(n, || drop(model.features(&images, false).unwrap())))
+    });
+    group.bench_function("tiny_stage_view_transform", |b| {
+        b.iter_custom(|n| {
+            cpu_time_of(n, || drop(model.encoder.forward(&bev_query, &flat, &qs, (fh, fw), false).unwrap()))
+        })
+    });
+    group.bench_function("tiny_stage_decoder", |b| {
+        b.iter_custom(|n| cpu_time_of(n, || drop(model.decoder.forward(&memory, false).unwrap())))
+    });
+    group.finish();
+}
+
+fn tiny_train_step(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    let cfg = ModelConfig::tiny();
+    let mut trainer = Trainer::new(&cfg, TrainerParams::default()).unwrap();
+    let queries = room_queries(&cfg);
+    let labels: Vec<Option<u8>> = (0..cfg.grid.cell_count()).map(|k| Some((k % 3) as u8)).collect();
+    let (target, mask) = one_hot_targets(&labels, cfg.n_classes, cfg.grid.rows, cfg.grid.cols, &dev).unwrap();
+    let image =
+        Tensor::randn(0f32, 1.0, (cfg.input_channels(), cfg.image_height, cfg.image_width), &dev).unwrap();
+    let example = Example { image, queries: queries.to_query_set(&dev).unwrap(), target, mask };
+    let mut group = c.benchmark_group("model");
+    group.sample_size(10);
+    group.bench_function("tiny_train_step_1_frame", |b| {
+        b.iter(|| trainer.train_step(std::slice::from_ref(&example)).unwrap())
     });
     group.finish();
 }
@@ -58,5 +138,5 @@ fn sda_kernel(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, tiny_forward, sda_kernel);
+criterion_group!(benches, tiny_forward, tiny_train_step, sda_kernel);
 criterion_main!(benches);

@@ -5,6 +5,8 @@ use candle_core::{Module as _, ModuleT as _, Tensor};
 use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, LayerNorm, Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
+use super::conv::conv2d_im2col;
+
 /// Which encoder, with its configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -64,6 +66,7 @@ pub fn pad_pano(x: &Tensor, p: usize) -> candle_core::Result<Tensor> {
 pub struct ConvBnRelu {
     pub conv: Conv2d,
     pub bn: BatchNorm,
+    stride: usize,
 }
 
 impl ConvBnRelu {
@@ -71,11 +74,12 @@ impl ConvBnRelu {
         let cfg = Conv2dConfig { padding: 0, stride, ..Default::default() };
         let conv = candle_nn::conv2d_no_bias(cin, cout, 3, cfg, vb.pp("conv"))?;
         let bn = candle_nn::batch_norm(cout, 1e-5, vb.pp("bn"))?;
-        Ok(Self { conv, bn })
+        Ok(Self { conv, bn, stride })
     }
 
     fn forward(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        self.bn.forward_t(&self.conv.forward(&pad_pano(x, 1)?)?, train)?.relu()
+        let y = conv2d_im2col(&pad_pano(x, 1)?, self.conv.weight(), self.stride)?;
+        self.bn.forward_t(&y, train)?.relu()
     }
 }
 

@@ -1,9 +1,12 @@
 //! The BEV decoder of 360BEV (`Decoder`: `layer.{0,1,3,4,6,7}`, `obj_layer.{0,1,3}`): BEV features to
-//! L x R x C logits. Convolutions and batch norms only; no attention, no loss.
+//! L x R x C logits. Convolutions and batch norms only; no attention, no loss. Runs channels-last (the
+//! view transform's layout), which keeps every convolution one matrix product over block copies.
 
-use candle_core::{Module as _, ModuleT as _, Tensor};
+use candle_core::{ModuleT as _, Tensor};
 use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, VarBuilder};
 use serde::{Deserialize, Serialize};
+
+use super::conv::conv2d_same_channels_last;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -41,8 +44,11 @@ impl ConvBn {
         })
     }
 
+    /// `[B, R, C, Ci] -> [B, R, C, Co]`; batch norm over all B R C cells as `BatchNorm2d` does.
     fn forward(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        self.bn.forward_t(&self.conv.forward(x)?, train)?.relu()
+        let y = conv2d_same_channels_last(x, self.conv.weight())?;
+        let (b, r, c, co) = y.dims4()?;
+        self.bn.forward_t(&y.reshape((b * r * c, co))?, train)?.relu()?.reshape((b, r, c, co))
     }
 }
 
@@ -74,13 +80,21 @@ impl Decoder {
         Ok(Self { layer, obj_hidden, obj_out })
     }
 
-    /// `[B, E, R, C] -> [B, L, R, C]`.
+    /// `memory [B, R, C, E]` (channels-last) -> logits `[B, L, R, C]`.
     pub fn forward(&self, memory: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut x = memory.clone();
         for l in &self.layer {
             x = l.forward(&x, train)?;
         }
         let x = self.obj_hidden.forward(&x, train)?;
-        self.obj_out.forward(&x)
+        // obj_layer.3 is a 1x1 convolution: a matrix product over the cells.
+        let (b, r, c, ch) = x.dims4()?;
+        let w = self.obj_out.weight();
+        let l = w.dim(0)?;
+        let mut y = x.reshape((b * r * c, ch))?.matmul(&w.reshape((l, ch))?.t()?)?;
+        if let Some(bias) = self.obj_out.bias() {
+            y = y.broadcast_add(bias)?;
+        }
+        y.reshape((b, r, c, l))?.permute((0, 3, 1, 2))?.contiguous()
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod attention;
 pub mod backbone;
+pub mod conv;
 pub mod decoder;
 pub mod input;
 pub mod sampler;
@@ -49,7 +50,8 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// Trains on 2 CPU cores: 256 x 128 panorama + depth, small CNN, 32-d queries, 2 layers, 100 x 100 BEV.
+    /// Trains on 2 CPU cores: 256 x 128 panorama + depth, small CNN, 32-d queries, 2 layers, 100 x 100 BEV,
+    /// and a decoder of 3x3 convolutions only (360BEV's 7x7 first kernel cost 5x the rest of the forward).
     pub fn tiny() -> Self {
         let embed = 32;
         Self {
@@ -67,7 +69,7 @@ impl ModelConfig {
                 ffn_dropout: 0.1,
                 attention: AttentionConfig { embed_dims: embed, ..Default::default() },
             },
-            decoder: DecoderConfig { channels: [32, 32, 32], first_kernel: 7 },
+            decoder: DecoderConfig { channels: [32, 32, 32], first_kernel: 3 },
         }
     }
 
@@ -238,8 +240,8 @@ impl HumanoidPano {
         // 360BEV's BEV queries are zeros; positions enter through the reference points (and SGC's f_pos).
         let bev_query = Tensor::zeros((b, rows * cols, e), DType::F32, images.device())?;
         let (memory, layers) = self.encoder.forward(&bev_query, &flat, queries, (fh, fw), train)?;
-        // [B, R*C, E] -> [B, E, R, C]
-        let memory = memory.reshape((b, rows, cols, e))?.permute((0, 3, 1, 2))?.contiguous()?;
+        // [B, R*C, E] -> [B, R, C, E], the decoder's channels-last layout.
+        let memory = memory.reshape((b, rows, cols, e))?;
         let logits = self.decoder.forward(&memory, train)?;
         Ok(ModelOutput { logits, features, layers })
     }
