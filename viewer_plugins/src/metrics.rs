@@ -163,7 +163,8 @@ impl ViewerPlugin for MetricsPlugin {
                 ctx.timeline.seek(index);
             }
         }
-        ui.horizontal(|ui| {
+        // Wrapped: a row of links must not widen the panel it sits in.
+        ui.horizontal_wrapped(|ui| {
             ui.label("worst:");
             for &(index, seconds, m_iou) in &d.worst {
                 if ui.link(format!("#{index} ({seconds:.1} s) {}", pct(m_iou))).clicked() {
