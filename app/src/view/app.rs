@@ -484,19 +484,28 @@ impl ViewerApp {
                 }
             };
         let selection = &mut persisted.selection;
+        // Side panels grow to their widest content (a plot legend, a row of links) unless capped; the
+        // panorama and the BEV maps need the middle.
+        let side_max = (ui.available_width() * 0.28).max(200.0);
         if left {
-            egui::Panel::left("slot_left").resizable(true).default_size(300.0).show(ui, |ui| {
-                egui::ScrollArea::vertical()
-                    .id_salt("left_scroll")
-                    .show(ui, |ui| show(ui, Slot::Left, selection, timeline));
-            });
+            egui::Panel::left("slot_left").resizable(true).default_size(300.0).max_size(side_max).show(
+                ui,
+                |ui| {
+                    egui::ScrollArea::vertical()
+                        .id_salt("left_scroll")
+                        .show(ui, |ui| show(ui, Slot::Left, selection, timeline));
+                },
+            );
         }
         if right {
-            egui::Panel::right("slot_right").resizable(true).default_size(340.0).show(ui, |ui| {
-                egui::ScrollArea::vertical()
-                    .id_salt("right_scroll")
-                    .show(ui, |ui| show(ui, Slot::Right, selection, timeline));
-            });
+            egui::Panel::right("slot_right").resizable(true).default_size(340.0).max_size(side_max).show(
+                ui,
+                |ui| {
+                    egui::ScrollArea::vertical()
+                        .id_salt("right_scroll")
+                        .show(ui, |ui| show(ui, Slot::Right, selection, timeline));
+                },
+            );
         }
         if top {
             let height = ui.available_height() * 0.55;
