@@ -172,12 +172,11 @@ impl ViewerPlugin for MetricsPlugin {
                 }
             }
         });
-        ui.columns(2, |cols| {
-            iou_bars(&mut cols[0], m);
-            if let Some(confusion) = &d.confusion {
-                confusion_matrix(&mut cols[1], confusion);
-            }
-        });
+        // One above the other: side by side they set a minimum width wider than a side panel.
+        iou_bars(ui, m);
+        if let Some(confusion) = &d.confusion {
+            confusion_matrix(ui, confusion);
+        }
     }
 }
 
