@@ -284,3 +284,6 @@ fn clicking_a_bev_cell_changes_the_drawn_sda_points() -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[path = "viewer_calib.rs"]
+mod viewer_calib;

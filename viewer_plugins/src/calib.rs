@@ -502,7 +502,7 @@ impl CalibPlugin {
 
     /// Keyboard nudges and undo / redo while the pointer is over the view and no text field has focus.
     fn keyboard(&mut self, ui: &Ui) {
-        if !ui.ui_contains_pointer() || ui.ctx().egui_wants_keyboard_input() {
+        if !ui.rect_contains_pointer(ui.max_rect()) || ui.ctx().egui_wants_keyboard_input() {
             return;
         }
         let Some(editor) = &mut self.session.editor else { return };
