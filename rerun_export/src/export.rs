@@ -441,10 +441,12 @@ impl<'a> Exporter<'a> {
             }
         }
         if let (Some(gt), Some(pred)) = (&frame.bev_gt, &frame.bev_pred) {
-            match layers::bev_error(gt, pred).and_then(|error| Ok((error, layers::bev_confusion(gt, pred)?)))
-            {
+            // Compared on the prediction's grid (the ground truth resampled when the grids differ).
+            let scored = layers::gt_on_pred_grid(gt, pred)
+                .and_then(|gt| Ok((layers::bev_error(&gt, pred)?, layers::bev_confusion(&gt, pred)?)));
+            match scored {
                 Ok((error, matrix)) => {
-                    s.log(path::BEV_ERROR_MAP, &segmentation(gt, &error))?;
+                    s.log(path::BEV_ERROR_MAP, &segmentation(pred, &error))?;
                     let frame_scores = layers::scores(&matrix);
                     self.running.merge(&matrix)?;
                     let running = layers::scores(&self.running);

@@ -108,12 +108,12 @@ fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
             ),
         });
     }
-    if (gt.rows, gt.cols) != (pred.rows, pred.cols) {
+    if (gt.rows, gt.cols, gt.resolution_m) != (pred.rows, pred.cols, pred.resolution_m) {
         return Err(Error::BadLayer {
             layer: "BEV maps",
             reason: format!(
-                "ground truth is {}x{} cells, prediction {}x{}",
-                gt.rows, gt.cols, pred.rows, pred.cols
+                "ground truth is {}x{} cells of {} m, prediction {}x{} of {} m (see gt_on_pred_grid)",
+                gt.rows, gt.cols, gt.resolution_m, pred.rows, pred.cols, pred.resolution_m
             ),
         });
     }
@@ -124,6 +124,25 @@ fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
         });
     }
     Ok(())
+}
+
+/// The ground truth on the prediction's grid: itself when the grids agree, else resampled by the
+/// prediction's cell centres (nearest, as `hpano eval` and the viewer compare a model whose grid differs
+/// from the recorded one, e.g. the tiny model's 100 x 100 against a 200 x 200 ground truth).
+pub fn gt_on_pred_grid<'a>(gt: &'a BevMap, pred: &BevMap) -> Result<std::borrow::Cow<'a, BevMap>> {
+    if (gt.rows, gt.cols, gt.resolution_m) == (pred.rows, pred.cols, pred.resolution_m) {
+        return Ok(std::borrow::Cow::Borrowed(gt));
+    }
+    if checked_labels(gt).is_none() {
+        check_pair(gt, pred)?;
+    }
+    gt.resampled_onto(pred).map(std::borrow::Cow::Owned).ok_or_else(|| Error::BadLayer {
+        layer: "BEV maps",
+        reason: format!(
+            "resolutions {} m (ground truth) and {} m (prediction) cannot be related",
+            gt.resolution_m, pred.resolution_m
+        ),
+    })
 }
 
 /// Per cell: [`ERROR_UNOBSERVED`] where the ground truth saw nothing, else [`ERROR_CORRECT`] or
@@ -284,6 +303,26 @@ mod tests {
         assert!(bev_error(&map(2, 2, vec![0; 4], vec![1; 3]), &gt).is_err());
         assert!(bev_confusion(&gt, &map(2, 2, vec![0, 0, 0, 99], vec![])).is_err());
         assert_eq!(checked_labels(&map(0, 0, vec![], vec![])), None);
+    }
+
+    #[test]
+    fn ground_truth_on_a_finer_grid_is_compared_on_the_prediction_grid() {
+        // 4x4 ground truth at 0.1 m (left half class 1, right half class 2, last cell unobserved)
+        // against a 2x2 prediction at 0.2 m covering the same 0.4 m square.
+        let labels = (0..16).map(|k| if k % 4 < 2 { 1 } else { 2 }).collect();
+        let mut observed = vec![1u8; 16];
+        observed[15] = 0;
+        let gt = map(4, 4, labels, observed);
+        let pred = BevMap { resolution_m: 0.2, ..map(2, 2, vec![1, 1, 1, 2], vec![]) };
+        let on_pred = gt_on_pred_grid(&gt, &pred).unwrap();
+        assert_eq!((on_pred.rows, on_pred.cols), (2, 2));
+        assert_eq!(on_pred.labels, vec![1, 2, 1, 2]);
+        assert_eq!(
+            bev_error(&on_pred, &pred).unwrap(),
+            vec![ERROR_CORRECT, ERROR_WRONG, ERROR_CORRECT, ERROR_UNOBSERVED]
+        );
+        assert!(matches!(gt_on_pred_grid(&gt, &gt).unwrap(), std::borrow::Cow::Borrowed(_)));
+        assert!(gt_on_pred_grid(&gt, &BevMap { resolution_m: f32::NAN, ..pred }).is_err());
     }
 
     #[test]

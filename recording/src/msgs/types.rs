@@ -202,6 +202,101 @@ impl BevMap {
     pub fn is_observed(&self, index: usize) -> bool {
         self.observed.is_empty() || self.observed.get(index).is_some_and(|&m| m != 0)
     }
+
+    /// The cell whose square holds the point (x, y) of the map frame, m (conventions.md's grid).
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(u32, u32)> {
+        let res = self.resolution_m as f64;
+        if !(res > 0.0) {
+            return None;
+        }
+        let r = (self.rows as f64 / 2.0 - x / res).floor();
+        let c = (self.cols as f64 / 2.0 - y / res).floor();
+        ((0.0..self.rows as f64).contains(&r) && (0.0..self.cols as f64).contains(&c))
+            .then_some((r as u32, c as u32))
+    }
+
+    /// The centre (x, y) of cell (row, col) in the map frame, m.
+    pub fn cell_centre(&self, row: u32, col: u32) -> (f64, f64) {
+        let res = self.resolution_m as f64;
+        ((self.rows as f64 / 2.0 - row as f64 - 0.5) * res, (self.cols as f64 / 2.0 - col as f64 - 0.5) * res)
+    }
+
+    /// This map's labels and observed mask on the grid of `target` (nearest: each target cell takes the
+    /// cell under its centre), for comparing a ground truth with a prediction on another grid, as
+    /// `hpano eval` scores. Target cells outside this map, or over its unobserved cells, are unobserved.
+    /// Heights and confidences are dropped. `None` when either resolution is not positive.
+    pub fn resampled_onto(&self, target: &BevMap) -> Option<BevMap> {
+        if !(self.resolution_m > 0.0 && target.resolution_m > 0.0) {
+            return None;
+        }
+        let n = target.cell_count();
+        let (mut labels, mut observed) = (vec![0u8; n], vec![0u8; n]);
+        for r in 0..target.rows {
+            for c in 0..target.cols {
+                let (x, y) = target.cell_centre(r, c);
+                let Some(k) = self.cell_of(x, y).and_then(|(sr, sc)| self.index(sr, sc)) else { continue };
+                if let Some(&label) = self.labels.get(k) {
+                    let out = r as usize * target.cols as usize + c as usize;
+                    labels[out] = label;
+                    observed[out] = self.is_observed(k) as u8;
+                }
+            }
+        }
+        Some(BevMap {
+            header: self.header.clone(),
+            map_frame_id: self.map_frame_id.clone(),
+            parent_from_bev: self.parent_from_bev,
+            rows: target.rows,
+            cols: target.cols,
+            resolution_m: target.resolution_m,
+            labels,
+            observed,
+            heights: Vec::new(),
+            confidence: Vec::new(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map(rows: u32, cols: u32, resolution_m: f32, labels: Vec<u8>, observed: Vec<u8>) -> BevMap {
+        BevMap { rows, cols, resolution_m, labels, observed, ..Default::default() }
+    }
+
+    #[test]
+    fn cell_centres_round_trip_through_cell_of() {
+        let m = map(4, 6, 0.25, vec![0; 24], vec![]);
+        for r in 0..4 {
+            for c in 0..6 {
+                let (x, y) = m.cell_centre(r, c);
+                assert_eq!(m.cell_of(x, y), Some((r, c)));
+            }
+        }
+        // Row 0 is forward (+x), column 0 is left (+y).
+        assert_eq!(m.cell_centre(0, 0), (0.375, 0.625));
+        assert_eq!(m.cell_of(0.6, 0.0), None);
+    }
+
+    #[test]
+    fn a_fine_map_resampled_onto_a_coarse_grid_takes_the_cell_under_each_centre() {
+        // 4x4 at 0.5 m onto 2x2 at 1 m: each coarse centre (+-0.5, +-0.5) lies on a fine-cell corner and
+        // floor picks the fine cell towards -x/-y (rows 1 and 3, columns 1 and 3).
+        let fine: Vec<u8> = (0..16).collect();
+        let mut observed = vec![1u8; 16];
+        observed[15] = 0;
+        let out = map(4, 4, 0.5, fine, observed).resampled_onto(&map(2, 2, 1.0, vec![0; 4], vec![])).unwrap();
+        assert_eq!((out.rows, out.cols, out.resolution_m), (2, 2, 1.0));
+        assert_eq!(out.labels, vec![5, 7, 13, 15]);
+        assert_eq!(out.observed, vec![1, 1, 1, 0]);
+        // A target larger than the source: the outside is unobserved.
+        let wide = map(2, 2, 0.5, vec![3; 4], vec![]).resampled_onto(&map(4, 4, 0.5, vec![0; 16], vec![]));
+        let wide = wide.unwrap();
+        assert_eq!(wide.observed.iter().filter(|&&o| o == 1).count(), 4);
+        assert_eq!(wide.labels[5], 3);
+        assert!(map(2, 2, 0.0, vec![0; 4], vec![]).resampled_onto(&wide).is_none());
+    }
 }
 
 /// `humanoidpano_msgs/msg/SdaQuery`: one BEV query traced through spherical deformable attention.
