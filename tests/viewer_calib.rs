@@ -59,7 +59,6 @@ fn harness() -> anyhow::Result<Harness<'static, CalibState>> {
 }
 
 #[test]
-#[ignore = "passes under `cargo test -p hpano_tests --test viewer` but not under `cargo test --workspace` (the key event never reaches the editor; not yet understood)"]
 fn a_coarse_yaw_key_moves_the_overlay_right_by_a_degree_and_undo_restores_it() -> anyhow::Result<()> {
     let mut h = harness()?;
     h.run();
