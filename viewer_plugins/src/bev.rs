@@ -10,7 +10,7 @@ use recording::msgs::BevMap;
 use serde::{Deserialize, Serialize};
 
 use crate::context::ViewerContext;
-use crate::view_frame::{ViewFrame, cell_centre, cell_of, gt_on_grid_of};
+use crate::view_frame::{ViewFrame, gt_on_grid_of};
 use crate::{ViewerPlugin, serde_settings};
 
 /// Largest grid drawn (cells); bigger maps are refused with a note rather than allocated.
@@ -183,11 +183,11 @@ pub fn describe_cell(frame: &ViewFrame, cell: (u32, u32)) -> String {
     let f = &frame.frame;
     // The cell is on the picking grid (see `prepare`); each map is read at the cell's centre.
     let Some(grid) = f.bev_pred.as_ref().or(f.bev_gt.as_ref()) else { return text };
-    let (x, y) = cell_centre(grid, cell);
+    let (x, y) = grid.cell_centre(r, c);
     text.push_str(&format!("  x {x:.2} m, y {y:.2} m"));
     for (label, map) in [("ground truth", &f.bev_gt), ("predicted", &f.bev_pred)] {
         let Some(m) = map else { continue };
-        let Some(k) = cell_of(m, x, y).and_then(|(r, c)| m.index(r, c)) else { continue };
+        let Some(k) = m.cell_of(x, y).and_then(|(r, c)| m.index(r, c)) else { continue };
         let Some(&class) = m.labels.get(k) else { continue };
         let observed = if m.is_observed(k) { "" } else { " (unobserved)" };
         text.push_str(&format!("\n{label}: {}{observed}", class_name(class).unwrap_or("unknown class")));

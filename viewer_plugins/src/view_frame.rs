@@ -98,63 +98,19 @@ pub fn rgb_to_texture(width: u32, height: u32, rgb: &[u8], max_side: usize) -> O
     Some(ColorImage::new([tw, th], pixels))
 }
 
-/// The cell of `map` whose square holds the point (x, y) of `bev`, m (conventions.md's grid).
-pub fn cell_of(map: &BevMap, x: f64, y: f64) -> Option<(u32, u32)> {
-    let res = map.resolution_m as f64;
-    if !(res > 0.0) {
-        return None;
-    }
-    let r = (map.rows as f64 / 2.0 - x / res).floor();
-    let c = (map.cols as f64 / 2.0 - y / res).floor();
-    ((0.0..map.rows as f64).contains(&r) && (0.0..map.cols as f64).contains(&c))
-        .then_some((r as u32, c as u32))
-}
-
-/// The centre (x, y) in `bev` of cell (row, col) of `map`, m.
-pub fn cell_centre(map: &BevMap, (r, c): (u32, u32)) -> (f64, f64) {
-    let res = map.resolution_m as f64;
-    ((map.rows as f64 / 2.0 - r as f64 - 0.5) * res, (map.cols as f64 / 2.0 - c as f64 - 0.5) * res)
-}
-
 /// `gt` on the grid of `pred`, for comparing them cell by cell: `gt` itself when the grids agree, else
-/// resampled by `pred`'s cell centres (nearest, as `hpano eval` scores a model whose grid differs from the
-/// recorded one); cells outside `gt` or on its unobserved cells are unobserved. An error names grids
-/// that cannot be related (a resolution that is not positive).
+/// [`BevMap::resampled_onto`] `pred`'s grid (nearest, as `hpano eval` scores a model whose grid differs from
+/// the recorded one). An error names grids that cannot be related (a resolution that is not positive).
 pub fn gt_on_grid_of<'a>(gt: &'a BevMap, pred: &BevMap) -> Result<Cow<'a, BevMap>, String> {
     if (gt.rows, gt.cols, gt.resolution_m) == (pred.rows, pred.cols, pred.resolution_m) {
         return Ok(Cow::Borrowed(gt));
     }
-    if !(gt.resolution_m > 0.0 && pred.resolution_m > 0.0) {
-        return Err(format!(
+    gt.resampled_onto(pred).map(Cow::Owned).ok_or_else(|| {
+        format!(
             "prediction grid {}x{} of {} m differs from ground truth {}x{} of {} m",
             pred.rows, pred.cols, pred.resolution_m, gt.rows, gt.cols, gt.resolution_m
-        ));
-    }
-    let n = pred.cell_count();
-    let (mut labels, mut observed) = (vec![0u8; n], vec![0u8; n]);
-    for r in 0..pred.rows {
-        for c in 0..pred.cols {
-            let (x, y) = cell_centre(pred, (r, c));
-            let Some(k) = cell_of(gt, x, y).and_then(|(gr, gc)| gt.index(gr, gc)) else { continue };
-            let k_out = (r * pred.cols + c) as usize;
-            if let Some(&label) = gt.labels.get(k) {
-                labels[k_out] = label;
-                observed[k_out] = gt.is_observed(k) as u8;
-            }
-        }
-    }
-    Ok(Cow::Owned(BevMap {
-        rows: pred.rows,
-        cols: pred.cols,
-        resolution_m: pred.resolution_m,
-        labels,
-        observed,
-        heights: Vec::new(),
-        confidence: Vec::new(),
-        header: gt.header.clone(),
-        map_frame_id: gt.map_frame_id.clone(),
-        parent_from_bev: gt.parent_from_bev,
-    }))
+        )
+    })
 }
 
 /// The BEV confusion of one frame (observed ground-truth cells only), for the metrics view.
@@ -260,8 +216,8 @@ mod tests {
         assert_eq!(on_pred.labels, [5, 7, 13, 15]);
         assert_eq!(on_pred.observed, [1, 1, 0, 0]);
         assert!(matches!(gt_on_grid_of(&gt, &gt).unwrap(), Cow::Borrowed(_)));
-        assert_eq!(cell_of(&gt, 0.5, 0.5), Some((1, 1)));
-        assert_eq!(cell_of(&gt, 1.01, 0.0), None);
+        assert_eq!(gt.cell_of(0.5, 0.5), Some((1, 1)));
+        assert_eq!(gt.cell_of(1.01, 0.0), None);
         // Scored over the prediction's observed cells: (5, 5) and (7, 7) agree.
         let score = FrameScore::from_maps(0, 0, &gt, &pred).unwrap();
         assert_eq!(score.confusion.total(), 2);
