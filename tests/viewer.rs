@@ -65,14 +65,21 @@ fn nearest(cells: &[(u32, u32)], target: (f32, f32), farthest: bool) -> Option<(
     if farthest { cells.iter().copied().max_by(order) } else { cells.iter().copied().min_by(order) }
 }
 
-fn walk_frame() -> anyhow::Result<Fixture> {
-    let path = repo_root().join("sample_logs").join("walk_clean.mcap");
+/// Frame `k` of the sample walk `name` with the recording and its frame index; the frame must have a scan
+/// and an extrinsic.
+fn sample_walk_frame(name: &str, k: usize) -> anyhow::Result<(Recording, FrameIndex, frames::Frame)> {
+    let path = repo_root().join("sample_logs").join(name);
     let recording = Recording::open(&path).with_context(|| format!("open {}", path.display()))?;
     let topics = Topics::default();
     let index = FrameIndex::build(&recording, &topics, 50_000_000)?;
     let tf = frames::load_transforms(&recording, &topics)?;
-    let frame = frames::load_frame(&recording, &index, FRAME, &tf)?;
-    anyhow::ensure!(frame.scan.is_some() && frame.pano_from_lidar.is_some(), "the walk frame has a scan");
+    let frame = frames::load_frame(&recording, &index, k, &tf)?;
+    anyhow::ensure!(frame.scan.is_some() && frame.pano_from_lidar.is_some(), "{name} frame {k} has a scan");
+    Ok((recording, index, frame))
+}
+
+fn walk_frame() -> anyhow::Result<Fixture> {
+    let (recording, index, frame) = sample_walk_frame("walk_clean.mcap", FRAME)?;
     anyhow::ensure!(
         frame.bev_gt.is_some() && frame.bev_pred.is_some() && frame.sda.is_some(),
         "the walk frame has BEV ground truth, a prediction and an SDA trace (sample_logs/README.md: hpano infer)"

@@ -7,10 +7,7 @@ use anyhow::Context as _;
 use egui::{Key, Modifiers};
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable as _;
-use hpano_tests::repo_root;
 use humanoidpano::calib::error_deg_m;
-use recording::file::Recording;
-use recording::frames::{self, FrameIndex, Topics};
 use viewer_plugins::calib::CalibPlugin;
 use viewer_plugins::jobs::{Job, RefineReport};
 use viewer_plugins::{
@@ -35,13 +32,7 @@ fn draw(ui: &mut egui::Ui, state: &mut CalibState) {
 }
 
 fn harness() -> anyhow::Result<Harness<'static, CalibState>> {
-    let path = repo_root().join("sample_logs").join("walk_miscalibrated.mcap");
-    let recording = Recording::open(&path).with_context(|| format!("open {}", path.display()))?;
-    let topics = Topics::default();
-    let index = FrameIndex::build(&recording, &topics, 50_000_000)?;
-    let tf = frames::load_transforms(&recording, &topics)?;
-    let frame = frames::load_frame(&recording, &index, FRAME, &tf)?;
-    anyhow::ensure!(frame.scan.is_some() && frame.pano_from_lidar.is_some(), "the walk frame has a scan");
+    let (_, index, frame) = super::sample_walk_frame("walk_miscalibrated.mcap", FRAME)?;
     let mut timeline = Timeline::new(index.entries.iter().map(|e| e.stamp_ns).collect());
     timeline.current = FRAME;
     let mut plugin = CalibPlugin::default();
