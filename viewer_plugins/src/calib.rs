@@ -20,7 +20,7 @@ use humanoidpano::{Equirect, Isometry3};
 use serde::{Deserialize, Serialize};
 
 use crate::colormap::{legend, turbo, turbo_range};
-use crate::context::ViewerContext;
+use crate::context::{ViewerContext, clicked_plot_x};
 use crate::jobs::{DriftPoint, Job, JobState, JobStatus, RefineReport};
 use crate::panorama::{PanoMapping, PanoView};
 use crate::view_frame::ViewFrame;
@@ -971,7 +971,6 @@ impl CalibPlugin {
             .filter_map(|p| Some([timeline.seconds_of(p.index), p.score.rotation_offset_deg?]))
             .collect();
         let height = if offsets.is_empty() { 160.0 } else { 110.0 };
-        let mut clicked = None;
         let response = Plot::new("calib_drift_nid")
             .height(height)
             .allow_scroll(false)
@@ -981,11 +980,7 @@ impl CalibPlugin {
                 plot.line(Line::new("NID per frame", PlotPoints::from(nid)));
                 plot.vline(VLine::new("current", current_s));
             });
-        if response.response.clicked()
-            && let Some(pos) = response.response.interact_pointer_pos()
-        {
-            clicked = Some(response.transform.value_from_position(pos).x);
-        }
+        let mut clicked = clicked_plot_x(&response);
         if !offsets.is_empty() {
             let response = Plot::new("calib_drift_rotation")
                 .height(height)
@@ -997,11 +992,7 @@ impl CalibPlugin {
                     plot.line(Line::new("best rotation offset (deg)", PlotPoints::from(offsets)));
                     plot.vline(VLine::new("current", current_s));
                 });
-            if response.response.clicked()
-                && let Some(pos) = response.response.interact_pointer_pos()
-            {
-                clicked = Some(response.transform.value_from_position(pos).x);
-            }
+            clicked = clicked_plot_x(&response).or(clicked);
         }
         if let Some(seconds) = clicked
             && let Some(index) = timeline.index_at_seconds(seconds)

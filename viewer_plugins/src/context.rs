@@ -54,6 +54,12 @@ impl Timeline {
     }
 }
 
+/// The x value (seconds on a time plot) under a click on `plot`, `None` without a click.
+pub fn clicked_plot_x<R>(plot: &egui_plot::PlotResponse<R>) -> Option<f64> {
+    let pos = plot.response.interact_pointer_pos().filter(|_| plot.response.clicked())?;
+    Some(plot.transform.value_from_position(pos).x)
+}
+
 /// A LiDAR point under the cursor.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HoveredPoint {

@@ -9,7 +9,7 @@ use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use serde::{Deserialize, Serialize};
 
 use crate::colormap::turbo;
-use crate::context::ViewerContext;
+use crate::context::{ViewerContext, clicked_plot_x};
 use crate::view_frame::FrameScore;
 use crate::{ViewerPlugin, serde_settings};
 
@@ -155,13 +155,8 @@ impl ViewerPlugin for MetricsPlugin {
                 plot.points(Points::new("frames", PlotPoints::from(d.per_frame_miou.clone())).radius(2.0));
                 plot.vline(VLine::new("current", current_s));
             });
-        if response.response.clicked()
-            && let Some(pos) = response.response.interact_pointer_pos()
-        {
-            let at = response.transform.value_from_position(pos);
-            if let Some(index) = ctx.timeline.index_at_seconds(at.x) {
-                ctx.timeline.seek(index);
-            }
+        if let Some(index) = clicked_plot_x(&response).and_then(|s| ctx.timeline.index_at_seconds(s)) {
+            ctx.timeline.seek(index);
         }
         // Wrapped: a row of links must not widen the panel it sits in.
         ui.horizontal_wrapped(|ui| {
