@@ -1,18 +1,39 @@
-//! `hpano`: the command line (and, later, the window) over the hpano libraries.
+//! `hpano`: the command line and the viewer window over the hpano libraries; built for wasm32, the viewer
+//! in a browser page (`web`, `scripts/web`).
 //! Each subcommand lives in its own module; this file only parses arguments and dispatches.
 
+#[cfg(not(target_arch = "wasm32"))]
 mod calib;
+#[cfg(not(target_arch = "wasm32"))]
 mod eval;
+#[cfg(not(target_arch = "wasm32"))]
 mod export;
+#[cfg(not(target_arch = "wasm32"))]
 mod infer;
+#[cfg(not(target_arch = "wasm32"))]
 mod info;
+#[cfg(not(target_arch = "wasm32"))]
 mod progress;
+#[cfg(not(target_arch = "wasm32"))]
+mod serve;
+#[cfg(not(target_arch = "wasm32"))]
 mod synth;
+#[cfg(not(target_arch = "wasm32"))]
 mod train;
 mod view;
+#[cfg(target_arch = "wasm32")]
+mod web;
 
+#[cfg(not(target_arch = "wasm32"))]
 use clap::{Parser, Subcommand};
 
+/// The browser build's entry: eframe's web runner on the page's canvas.
+#[cfg(target_arch = "wasm32")]
+fn main() {
+    web::start();
+}
+
+#[cfg(not(target_arch = "wasm32"))]
 #[derive(Debug, Parser)]
 #[command(name = "hpano", version, about = "HumanoidPano perception and visual debugging tool")]
 struct Cli {
@@ -20,6 +41,7 @@ struct Cli {
     command: Command,
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Summarise a recording: channels, decoded types, rates, sensor layouts, stamp offsets, gaps.
@@ -38,8 +60,11 @@ enum Command {
     Calib(calib::CalibArgs),
     /// Open the viewer window on a recording (default: the bundled sample walk).
     View(view::ViewArgs),
+    /// Serve the browser build of the viewer (made by scripts/web) on localhost.
+    Serve(serve::ServeArgs),
 }
 
+#[cfg(not(target_arch = "wasm32"))]
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -51,6 +76,7 @@ fn main() -> std::process::ExitCode {
         Command::Export(args) => export::run(args),
         Command::Calib(args) => calib::run(args),
         Command::View(args) => view::run(args),
+        Command::Serve(args) => serve::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -593,6 +593,40 @@ fn parse_chunk(body: &[u8], record_offset: u64) -> Result<ChunkLoc> {
     })
 }
 
+/// Appends at most `limit` decompressed bytes of a `kind` ("zstd" or "lz4") stream to `out`: the C
+/// libraries on native targets.
+#[cfg(not(target_arch = "wasm32"))]
+fn decompress(kind: &str, data: &[u8], limit: u64, out: &mut Vec<u8>) -> std::io::Result<()> {
+    use std::io::Read as _;
+    match kind {
+        "zstd" => zstd::stream::read::Decoder::new(data)?.take(limit).read_to_end(out)?,
+        _ => lz4::Decoder::new(data)?.take(limit).read_to_end(out)?,
+    };
+    Ok(())
+}
+
+/// The browser build has no C toolchain: the pure-Rust decoders.
+#[cfg(target_arch = "wasm32")]
+fn decompress(kind: &str, data: &[u8], limit: u64, out: &mut Vec<u8>) -> std::io::Result<()> {
+    decompress_pure(kind, data, limit, out)
+}
+
+/// [`decompress`] with pure-Rust decoders (ruzstd, lz4_flex): what the browser build reads chunks with,
+/// compiled everywhere so that native tests check it against the C libraries.
+#[cfg_attr(not(any(test, target_arch = "wasm32")), allow(dead_code))]
+pub(crate) fn decompress_pure(kind: &str, data: &[u8], limit: u64, out: &mut Vec<u8>) -> std::io::Result<()> {
+    use std::io::Read as _;
+    match kind {
+        "zstd" => {
+            let decoder = ruzstd::decoding::StreamingDecoder::new(data)
+                .map_err(|err| std::io::Error::new(std::io::ErrorKind::InvalidData, err.to_string()))?;
+            decoder.take(limit).read_to_end(out)?
+        }
+        _ => lz4_flex::frame::FrameDecoder::new(data).take(limit).read_to_end(out)?,
+    };
+    Ok(())
+}
+
 /// Decompresses a chunk's records and checks their CRC (when the writer stored one).
 fn decompress_chunk(file: &[u8], loc: &ChunkLoc) -> Result<Vec<u8>> {
     let corrupt = |reason: String| Error::CorruptRecord { offset: loc.record_offset, reason };
@@ -610,18 +644,9 @@ fn decompress_chunk(file: &[u8], loc: &ChunkLoc) -> Result<Vec<u8>> {
     });
     let records = match loc.compression.as_str() {
         "" => data.to_vec(),
-        "zstd" => {
-            use std::io::Read as _;
-            zstd::stream::read::Decoder::new(data)
-                .and_then(|decoder| decoder.take(size as u64 + 1).read_to_end(&mut out))
-                .map_err(|err| corrupt(format!("zstd: {err}")))?;
-            out
-        }
-        "lz4" => {
-            use std::io::Read as _;
-            lz4::Decoder::new(data)
-                .and_then(|decoder| decoder.take(size as u64 + 1).read_to_end(&mut out))
-                .map_err(|err| corrupt(format!("lz4: {err}")))?;
+        kind @ ("zstd" | "lz4") => {
+            decompress(kind, data, size as u64 + 1, &mut out)
+                .map_err(|err| corrupt(format!("{kind}: {err}")))?;
             out
         }
         other => return Err(Error::UnknownCompression { compression: other.to_owned() }),
@@ -982,6 +1007,36 @@ impl IndexBuilder<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The browser's pure-Rust decoders read what the C libraries write, byte for byte, stop at the limit,
+    /// and refuse garbage with an error.
+    #[test]
+    fn pure_rust_decoders_match_the_c_ones() {
+        let data: Vec<u8> =
+            (0..200_000u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 13) as u8 % 7).collect();
+        let zstd_bytes = zstd::encode_all(&data[..], 3).unwrap();
+        let mut lz4_bytes = Vec::new();
+        {
+            let mut encoder = lz4::EncoderBuilder::new().build(&mut lz4_bytes).unwrap();
+            std::io::Write::write_all(&mut encoder, &data).unwrap();
+            encoder.finish().1.unwrap();
+        }
+        for (kind, bytes) in [("zstd", &zstd_bytes), ("lz4", &lz4_bytes)] {
+            let (mut c, mut pure) = (Vec::new(), Vec::new());
+            decompress(kind, bytes, u64::MAX, &mut c).unwrap();
+            decompress_pure(kind, bytes, u64::MAX, &mut pure).unwrap();
+            assert_eq!(c, data, "{kind}");
+            assert_eq!(pure, data, "{kind}");
+            let mut short = Vec::new();
+            decompress_pure(kind, bytes, 1000, &mut short).unwrap();
+            assert_eq!(short, data[..1000], "{kind}");
+            let mut junk = Vec::new();
+            assert!(
+                decompress_pure(kind, b"definitely not compressed", u64::MAX, &mut junk).is_err(),
+                "{kind}"
+            );
+        }
+    }
 
     #[test]
     fn rejects_non_mcap_and_empty() {

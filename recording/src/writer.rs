@@ -25,7 +25,7 @@ pub const LIBRARY: &str = concat!("hpano-recording/", env!("CARGO_PKG_VERSION"))
 #[derive(Clone, Debug)]
 pub struct WriterOptions {
     pub library: String,
-    /// Chunk compression (zstd by default).
+    /// Chunk compression (zstd by default; none in the browser build, which has no zstd encoder).
     pub compression: Option<mcap::Compression>,
     /// Target uncompressed chunk size, bytes.
     pub chunk_size: u64,
@@ -37,7 +37,10 @@ impl Default for WriterOptions {
     fn default() -> Self {
         Self {
             library: LIBRARY.to_owned(),
+            #[cfg(not(target_arch = "wasm32"))]
             compression: Some(mcap::Compression::Zstd),
+            #[cfg(target_arch = "wasm32")]
+            compression: None,
             chunk_size: mcap::WriteOptions::DEFAULT_CHUNK_SIZE,
             compression_threads: 0,
         }
@@ -108,8 +111,9 @@ impl RecordingWriter {
             .profile(profile)
             .library(options.library.clone())
             .compression(options.compression)
-            .chunk_size(Some(options.chunk_size))
-            .compression_threads(options.compression_threads);
+            .chunk_size(Some(options.chunk_size));
+        #[cfg(not(target_arch = "wasm32"))]
+        let mcap_options = mcap_options.compression_threads(options.compression_threads);
         // From here on, Drop removes the temp file if anything fails.
         let mut writer = Self {
             mcap: None,
@@ -251,6 +255,8 @@ impl RecordingWriter {
         mcap.finish()?;
         let file = mcap.into_inner().into_inner().map_err(|e| Error::io(&self.tmp_path, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(&self.tmp_path, e))?;
+        // Closed before the rename (on wasm32 `File` has nothing to close).
+        #[cfg_attr(target_arch = "wasm32", allow(clippy::drop_non_drop))]
         drop(file);
         std::fs::rename(&self.tmp_path, &self.final_path).map_err(|e| Error::io(&self.final_path, e))?;
         // Renamed: nothing left for Drop to clean up.

@@ -12,7 +12,7 @@ use viewer_plugins::{
     RecordingInfo, Selection, TextureCache, Timeline, ViewFrame, ViewerContext, ViewerPlugin,
 };
 
-use super::loader::{self, FrameCache, Loader, Reply};
+use super::loader::{self, FrameCache, Loader, Reply, Source};
 use super::timeline::{self, Playback};
 
 const STORAGE_KEY: &str = "hpano_viewer";
@@ -109,9 +109,12 @@ pub struct ViewerApp {
     screenshot: Arc<Mutex<ScreenshotState>>,
     frames_shown: u32,
     /// File > Export to Rerun (background export with progress and cancel).
+    #[cfg(not(target_arch = "wasm32"))]
     export: crate::export::ExportDialog,
     /// The plugins' background jobs (calibration refinement, drift run, calibration files).
     jobs: super::jobs::JobRunner,
+    /// Where each plugin was drawn last frame (the browser test finds the panorama by it).
+    plugin_rects: BTreeMap<String, egui::Rect>,
 }
 
 #[derive(Debug, Default, PartialEq)]
@@ -166,8 +169,10 @@ impl ViewerApp {
             startup: startup.clone(),
             screenshot: Arc::default(),
             frames_shown: 0,
+            #[cfg(not(target_arch = "wasm32"))]
             export: Default::default(),
             jobs: Default::default(),
+            plugin_rects: BTreeMap::new(),
         };
         if let Some(path) = startup.file {
             app.open(ctx, path);
@@ -176,14 +181,23 @@ impl ViewerApp {
     }
 
     fn open(&mut self, ctx: &egui::Context, path: PathBuf) {
-        self.opening = Some(path.clone());
+        self.open_source(ctx, Source::Path(path));
+    }
+
+    /// Opens a file, or bytes in memory (a file dropped on or picked in the browser page).
+    pub fn open_source(&mut self, ctx: &egui::Context, source: Source) {
+        self.opening = Some(source.name());
         self.error = None;
         self.damaged = None;
         let ctx = ctx.clone();
-        loader::open_in_background(path, self.replies_tx.clone(), move || ctx.request_repaint());
+        loader::open_in_background(source, self.replies_tx.clone(), move || ctx.request_repaint());
     }
 
+    /// Files only: bytes from a browser page cannot be opened again by name.
     fn remember_recent(&mut self, path: &std::path::Path) {
+        if !path.is_file() {
+            return;
+        }
         let path = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_owned());
         self.persisted.recent.retain(|p| p != &path);
         self.persisted.recent.insert(0, path);
@@ -205,6 +219,7 @@ impl ViewerApp {
                             if !opened.lossy_damage.is_empty() {
                                 self.damaged = Some((path.clone(), opened.lossy_damage.clone()));
                             }
+                            #[cfg(not(target_arch = "wasm32"))]
                             self.export.set_recording(&path, opened.recording.clone());
                             self.jobs.set_recording(&opened);
                             let wake_ctx = ctx.clone();
@@ -317,9 +332,15 @@ impl ViewerApp {
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
                 if ui.button("Open…").clicked() {
-                    self.open_dialog = Some(String::new());
+                    #[cfg(not(target_arch = "wasm32"))]
+                    {
+                        self.open_dialog = Some(String::new());
+                    }
+                    #[cfg(target_arch = "wasm32")]
+                    crate::web::pick_file();
                     ui.close();
                 }
+                #[cfg(not(target_arch = "wasm32"))]
                 ui.menu_button("Recent", |ui| {
                     if self.persisted.recent.is_empty() {
                         ui.label("none yet");
@@ -331,7 +352,14 @@ impl ViewerApp {
                         }
                     }
                 });
+                #[cfg(not(target_arch = "wasm32"))]
                 self.export.menu_button(ui);
+                #[cfg(target_arch = "wasm32")]
+                ui.add_enabled(false, egui::Button::new("Export to Rerun…")).on_disabled_hover_text(
+                    "the desktop app's (hpano export FILE --out FILE.rrd); \
+                     calibration files download from the calibration panel",
+                );
+                #[cfg(not(target_arch = "wasm32"))]
                 if ui.button("Quit").clicked() {
                     ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
                 }
@@ -452,7 +480,7 @@ impl ViewerApp {
     }
 
     fn plugins_ui(&mut self, ui: &mut Ui) {
-        let Self { plugins, persisted, session, timeline, textures, .. } = self;
+        let Self { plugins, persisted, session, timeline, textures, plugin_rects, .. } = self;
         let empty = RecordingInfo::default();
         let (frame, info) = match session {
             Some(s) => (s.shown.as_deref(), &s.info),
@@ -470,7 +498,7 @@ impl ViewerApp {
                         ui.separator();
                     }
                     first = false;
-                    ui.push_id(plugin.id(), |ui| {
+                    let shown = ui.push_id(plugin.id(), |ui| {
                         ui.strong(plugin.name());
                         let mut ctx = ViewerContext {
                             frame,
@@ -481,6 +509,7 @@ impl ViewerApp {
                         };
                         plugin.ui(ui, &mut ctx);
                     });
+                    plugin_rects.insert(plugin.id().to_owned(), shown.response.rect);
                 }
             };
         let selection = &mut persisted.selection;
@@ -602,10 +631,22 @@ impl ViewerApp {
     /// Once per frame before the UI: background replies, dropped files, playback, scheduling.
     fn frame_logic(&mut self, ctx: &egui::Context) {
         self.drain(ctx);
-        // Drag and drop opens the first dropped file.
-        let dropped = ctx.input(|i| i.raw.dropped_files.first().map(|f| f.path().to_owned()));
-        if let Some(path) = dropped {
-            self.open(ctx, path);
+        // Drag and drop opens the first dropped file (in the browser, once the page has read it).
+        if let Some(file) = ctx.input(|i| i.raw.dropped_files.first().cloned()) {
+            #[cfg(not(target_arch = "wasm32"))]
+            self.open(ctx, file.path().to_owned());
+            #[cfg(target_arch = "wasm32")]
+            crate::web::read_dropped(file);
+        }
+        #[cfg(target_arch = "wasm32")]
+        {
+            for source in crate::web::take_opened() {
+                self.open_source(ctx, source);
+            }
+            // The background work's share of this frame (the browser has no threads for it).
+            if loader::pump(std::time::Duration::from_millis(12)) {
+                ctx.request_repaint();
+            }
         }
         let dt = ctx.input(|i| i.stable_dt) as f64;
         if let Some(index) = self.persisted.playback.advance(&self.timeline, dt) {
@@ -669,7 +710,12 @@ impl ViewerApp {
             }
         }
         self.open_dialog(ui.ctx());
+        #[cfg(not(target_arch = "wasm32"))]
         self.export.show(ui.ctx());
+        #[cfg(target_arch = "wasm32")]
+        if let Some(frame) = self.session.as_ref().and_then(|s| s.shown.as_ref()) {
+            crate::web::frame_shown(frame.frame.index, self.plugin_rects.get("panorama").copied());
+        }
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(index);
         }
@@ -696,6 +742,11 @@ mod tests {
 
     /// The window on `path`, stepped until a label containing `wanted` shows (or about 30 s pass).
     fn open_and_wait_for(path: &Path, wanted: &str) -> Harness<'static, ViewerApp> {
+        open_source_and_wait_for(Source::Path(path.to_owned()), wanted)
+    }
+
+    /// [`open_and_wait_for`] of a file or of bytes in memory (the browser build's way in).
+    fn open_source_and_wait_for(source: Source, wanted: &str) -> Harness<'static, ViewerApp> {
         let startup = Startup {
             file: None,
             first_frame: 0,
@@ -713,7 +764,7 @@ mod tests {
             app,
         );
         let ctx = h.ctx.clone();
-        h.state_mut().open(&ctx, path.to_owned());
+        h.state_mut().open_source(&ctx, source);
         for _ in 0..1500 {
             h.step();
             if h.query_by_label_contains(wanted).is_some() {
@@ -776,5 +827,32 @@ mod tests {
         let frames = h.state().timeline.len();
         assert!(frames > 0, "the readable half keeps its frames");
         assert!(h.query_by_label("Could not open the recording").is_none());
+    }
+
+    /// What the browser page does with a dropped, picked or fetched file: the same recording opened from
+    /// bytes shows the same frames, and bytes that are not a recording get the error panel.
+    #[test]
+    fn a_recording_in_memory_opens_like_the_file() {
+        let walk = std::fs::read(sample_walk()).unwrap();
+        let source = Source::Bytes { name: "walk_clean.mcap".into(), bytes: walk };
+        let mut h = open_source_and_wait_for(source, "frame 1 / 100");
+        for _ in 0..1500 {
+            if h.state().session.as_ref().is_some_and(|s| s.shown.is_some()) {
+                break;
+            }
+            h.step();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let session = h.state().session.as_ref().expect("opened");
+        assert_eq!(session.info.name, "walk_clean.mcap");
+        assert_eq!(h.state().timeline.len(), 100);
+        assert!(session.shown.as_ref().is_some_and(|f| f.frame.index == 0));
+        // Bytes have no path to remember among the recent files.
+        assert!(h.state().persisted.recent.is_empty());
+
+        let junk = Source::Bytes { name: "junk.mcap".into(), bytes: b"not a recording".to_vec() };
+        let h = open_source_and_wait_for(junk, "Could not open the recording");
+        h.get_by_label_contains("not an MCAP file");
+        assert!(h.state().session.is_none());
     }
 }

@@ -2,10 +2,12 @@
 //! run and the calibration files, each on a thread over the open recording, reporting through the job's
 //! status. Owns those threads and every file the plugins ask to write; the UI thread only hands jobs over.
 
+#![cfg_attr(target_arch = "wasm32", allow(dead_code))]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use web_time::Instant;
 
 use humanoidpano::Isometry3;
 use humanoidpano::calib::cost::CostOptions;
@@ -62,13 +64,41 @@ impl JobRunner {
             job.refuse("no recording is open");
             return;
         };
+        #[cfg(not(target_arch = "wasm32"))]
         std::thread::spawn(move || {
             service(&shared, job);
             wake();
         });
+        #[cfg(target_arch = "wasm32")]
+        {
+            web_service(&shared, job);
+            wake();
+        }
     }
 }
 
+/// The browser build: files become downloads; the refinement, the drift run and the corrected copy (long
+/// runs on worker threads, a recording written to disk) are the desktop app's.
+#[cfg(target_arch = "wasm32")]
+fn web_service(shared: &Shared, job: Job) {
+    match job {
+        Job::SaveText { suffix, text, status } => {
+            let result = sibling(&shared.path, &suffix).and_then(|out| {
+                let name = out.file_name().unwrap_or_default().to_string_lossy().into_owned();
+                crate::web::download(&name, text.as_bytes(), "application/json")?;
+                status.update(|s| s.value = Some(format!("downloaded as {name}")));
+                Ok(())
+            });
+            status.finish(result);
+        }
+        job => job.refuse(
+            "the browser build cannot run this (no worker threads, no files): use the desktop app, \
+             hpano view or hpano calib",
+        ),
+    }
+}
+
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))]
 fn service(shared: &Shared, job: Job) {
     match job {
         Job::CalibRefine { init, frames, max_width, translation, status } => {

@@ -1,12 +1,15 @@
 //! The viewer's background work: opening a recording, decoding + preparing frames ahead of playback on
 //! worker threads into a memory-bounded cache, scoring every frame's BEV maps, inspecting messages.
 //! Owns threads and the file; the UI thread only posts wishes and drains replies (it never blocks here).
+//! In the browser, which has no threads, the same work runs as short tasks between frames ([`pump`]).
 
 use std::collections::{HashMap, VecDeque};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
+#[cfg(target_arch = "wasm32")]
+use std::{cell::RefCell, time::Duration};
 
 use recording::file::{Damage, Recording};
 use recording::frames::{self, FrameIndex, Topics};
@@ -36,9 +39,40 @@ impl std::fmt::Debug for Opened {
     }
 }
 
+/// Where a recording comes from: a file, or bytes already in memory (a file dropped on or picked in the
+/// browser page, the sample walk it fetched).
+#[derive(Debug)]
+pub enum Source {
+    Path(PathBuf),
+    /// Natively only the tests open bytes (the browser's way in).
+    #[cfg_attr(not(target_arch = "wasm32"), allow(dead_code))]
+    Bytes { name: String, bytes: Vec<u8> },
+}
+
+impl Source {
+    /// What the viewer calls it (the path, or the file name).
+    pub fn name(&self) -> PathBuf {
+        match self {
+            Source::Path(path) => path.clone(),
+            Source::Bytes { name, .. } => PathBuf::from(name),
+        }
+    }
+}
+
 /// Opens, indexes and pairs a recording (run off the UI thread: indexing a large file takes a while).
-pub fn open(path: &Path) -> Result<Opened, String> {
-    let recording = Recording::open(path).map_err(|e| e.to_string())?;
+#[cfg(not(target_arch = "wasm32"))]
+pub fn open(path: &std::path::Path) -> Result<Opened, String> {
+    open_source(Source::Path(path.to_owned()))
+}
+
+/// [`open`] of a file or of bytes in memory.
+pub fn open_source(source: Source) -> Result<Opened, String> {
+    let path = source.name();
+    let recording = match source {
+        Source::Path(path) => Recording::open(path),
+        Source::Bytes { bytes, .. } => Recording::from_bytes(bytes, Default::default()),
+    }
+    .map_err(|e| e.to_string())?;
     let topics_cfg = Topics::default();
     let damage: Vec<String> = recording.report().damage.iter().map(|d| d.to_string()).collect();
     let lossy_damage = recording
@@ -76,7 +110,7 @@ pub fn open(path: &Path) -> Result<Opened, String> {
         })
         .collect();
     Ok(Opened {
-        path: path.to_owned(),
+        path,
         recording: Arc::new(recording),
         frames: Arc::new(frames),
         tf: Arc::new(tf),
@@ -95,10 +129,54 @@ pub enum Reply {
     Inspected(InspectedMessage),
 }
 
-/// Runs `open` on a thread and posts the result.
-pub fn open_in_background(path: PathBuf, replies: Sender<Reply>, wake: impl Fn() + Send + 'static) {
-    std::thread::spawn(move || {
-        let result = open(&path);
+/// Runs `task` off the UI path: on a thread of its own natively; in the browser, as one of the short tasks
+/// [`pump`] runs between frames.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn spawn(task: impl FnOnce() + Send + 'static) {
+    std::thread::spawn(task);
+}
+
+#[cfg(target_arch = "wasm32")]
+thread_local! {
+    static TASKS: RefCell<VecDeque<Box<dyn FnOnce()>>> = RefCell::new(VecDeque::new());
+    /// The longest task so far, milliseconds: how long the page was held up at worst.
+    static LONGEST_TASK_MS: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
+}
+
+/// The longest task [`pump`] has run, milliseconds.
+#[cfg(target_arch = "wasm32")]
+pub fn longest_task_ms() -> f64 {
+    LONGEST_TASK_MS.with(|longest| longest.get())
+}
+
+/// Queues `task` for [`pump`] (the browser has no threads; long work is cut into tasks that queue their
+/// own continuation).
+#[cfg(target_arch = "wasm32")]
+pub fn spawn(task: impl FnOnce() + Send + 'static) {
+    TASKS.with(|tasks| tasks.borrow_mut().push_back(Box::new(task)));
+}
+
+/// Runs queued tasks, oldest first, until `budget` is spent (at least one task); true when some remain.
+#[cfg(target_arch = "wasm32")]
+pub fn pump(budget: Duration) -> bool {
+    let start = web_time::Instant::now();
+    loop {
+        let Some(task) = TASKS.with(|tasks| tasks.borrow_mut().pop_front()) else { return false };
+        let task_start = web_time::Instant::now();
+        task();
+        let ms = task_start.elapsed().as_secs_f64() * 1e3;
+        LONGEST_TASK_MS.with(|longest| longest.set(longest.get().max(ms)));
+        if start.elapsed() >= budget {
+            return TASKS.with(|tasks| !tasks.borrow().is_empty());
+        }
+    }
+}
+
+/// Runs `open_source` off the UI path and posts the result.
+pub fn open_in_background(source: Source, replies: Sender<Reply>, wake: impl Fn() + Send + 'static) {
+    spawn(move || {
+        let path = source.name();
+        let result = open_source(source);
         let _ = replies.send(Reply::Opened(Box::new(result), path));
         wake();
     });
@@ -114,12 +192,86 @@ struct Queue {
 
 /// Decoding workers over one recording.
 pub struct Loader {
-    queue: Arc<(Mutex<Queue>, Condvar)>,
+    worker: Worker,
     stop_scoring: Arc<AtomicBool>,
     pub max_texture_side: Arc<AtomicUsize>,
+}
+
+/// What a decoding worker needs: the wish list, the recording, where to reply.
+#[derive(Clone)]
+struct Worker {
+    queue: Arc<(Mutex<Queue>, Condvar)>,
     opened: Arc<OpenedShared>,
     replies: Sender<Reply>,
     wake: Arc<dyn Fn() + Send + Sync>,
+    max_texture_side: Arc<AtomicUsize>,
+    /// In the browser: a decoding task is queued.
+    #[cfg(target_arch = "wasm32")]
+    scheduled: Arc<AtomicBool>,
+}
+
+impl Worker {
+    /// Decodes `index` and posts it; false once nobody listens.
+    fn decode(&self, index: usize) -> bool {
+        let start = web_time::Instant::now();
+        let result = load_view_frame(
+            &self.opened.recording,
+            &self.opened.frames,
+            &self.opened.tf,
+            index,
+            self.max_texture_side.load(Ordering::Relaxed),
+        )
+        .map(Arc::new);
+        let decode_ms = start.elapsed().as_secs_f64() * 1e3;
+        if let Ok(mut q) = self.queue.0.lock() {
+            q.in_flight.retain(|&k| k != index);
+        }
+        if self.replies.send(Reply::Frame { index, result, decode_ms }).is_err() {
+            return false;
+        }
+        (self.wake)();
+        true
+    }
+
+    /// A thread's loop: waits for wishes and decodes them until the loader goes.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn run(self) {
+        loop {
+            let index = {
+                let (lock, cvar) = &*self.queue;
+                let Ok(mut q) = lock.lock() else { return };
+                loop {
+                    if q.stop {
+                        return;
+                    }
+                    if let Some(index) = q.wanted.pop_front() {
+                        q.in_flight.push(index);
+                        break index;
+                    }
+                    q = match cvar.wait(q) {
+                        Ok(q) => q,
+                        Err(_) => return,
+                    };
+                }
+            };
+            if !self.decode(index) {
+                return;
+            }
+        }
+    }
+
+    /// One task: decodes the most urgent wish and queues the next task while wishes remain.
+    #[cfg(target_arch = "wasm32")]
+    fn run(self) {
+        let index = match self.queue.0.lock() {
+            Ok(mut q) if !q.stop => q.wanted.pop_front().inspect(|&index| q.in_flight.push(index)),
+            _ => None,
+        };
+        match index {
+            Some(index) if self.decode(index) => spawn(move || self.run()),
+            _ => self.scheduled.store(false, Ordering::Relaxed),
+        }
+    }
 }
 
 struct OpenedShared {
@@ -153,113 +305,66 @@ impl Loader {
         replies: Sender<Reply>,
         wake: Arc<dyn Fn() + Send + Sync>,
     ) -> Self {
-        let queue = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let max_texture_side = Arc::new(AtomicUsize::new(8192));
-        let shared = Arc::new(OpenedShared {
-            recording: opened.recording.clone(),
-            frames: opened.frames.clone(),
-            tf: opened.tf.clone(),
-        });
+        let worker = Worker {
+            queue: Arc::new((Mutex::new(Queue::default()), Condvar::new())),
+            opened: Arc::new(OpenedShared {
+                recording: opened.recording.clone(),
+                frames: opened.frames.clone(),
+                tf: opened.tf.clone(),
+            }),
+            replies,
+            wake,
+            max_texture_side: max_texture_side.clone(),
+            #[cfg(target_arch = "wasm32")]
+            scheduled: Arc::new(AtomicBool::new(false)),
+        };
+        // In the browser the wishes start the (single) decoding task.
+        #[cfg(not(target_arch = "wasm32"))]
         for _ in 0..workers.max(1) {
-            let (queue, shared, replies, wake, side) =
-                (queue.clone(), shared.clone(), replies.clone(), wake.clone(), max_texture_side.clone());
-            std::thread::spawn(move || {
-                loop {
-                    let index = {
-                        let (lock, cvar) = &*queue;
-                        let Ok(mut q) = lock.lock() else { return };
-                        loop {
-                            if q.stop {
-                                return;
-                            }
-                            if let Some(index) = q.wanted.pop_front() {
-                                q.in_flight.push(index);
-                                break index;
-                            }
-                            q = match cvar.wait(q) {
-                                Ok(q) => q,
-                                Err(_) => return,
-                            };
-                        }
-                    };
-                    let start = std::time::Instant::now();
-                    let result = load_view_frame(
-                        &shared.recording,
-                        &shared.frames,
-                        &shared.tf,
-                        index,
-                        side.load(Ordering::Relaxed),
-                    )
-                    .map(Arc::new);
-                    let decode_ms = start.elapsed().as_secs_f64() * 1e3;
-                    if let Ok(mut q) = queue.0.lock() {
-                        q.in_flight.retain(|&k| k != index);
-                    }
-                    if replies.send(Reply::Frame { index, result, decode_ms }).is_err() {
-                        return;
-                    }
-                    wake();
-                }
-            });
+            let worker = worker.clone();
+            spawn(move || worker.run());
         }
+        #[cfg(target_arch = "wasm32")]
+        let _ = workers;
         let stop_scoring = Arc::new(AtomicBool::new(false));
-        let loader = Self { queue, stop_scoring, max_texture_side, opened: shared, replies, wake };
+        let loader = Self { worker, stop_scoring, max_texture_side };
         loader.start_scoring();
         loader
     }
 
     /// Replaces the wish list (most urgent first), skipping frames already being decoded.
     pub fn want(&self, indices: impl IntoIterator<Item = usize>) {
-        let (lock, cvar) = &*self.queue;
+        let (lock, cvar) = &*self.worker.queue;
         if let Ok(mut q) = lock.lock() {
             let in_flight = q.in_flight.clone();
             q.wanted = indices.into_iter().filter(|k| !in_flight.contains(k)).collect();
             cvar.notify_all();
+            #[cfg(target_arch = "wasm32")]
+            if !q.wanted.is_empty() && !self.worker.scheduled.swap(true, Ordering::Relaxed) {
+                let worker = self.worker.clone();
+                spawn(move || worker.run());
+            }
         }
     }
 
     /// Scores every frame with both BEV maps on a thread, in batches (reads only the BEV messages).
     fn start_scoring(&self) {
-        let (shared, replies, wake, stop) =
-            (self.opened.clone(), self.replies.clone(), self.wake.clone(), self.stop_scoring.clone());
-        std::thread::spawn(move || {
-            let total = shared.frames.len();
-            let mut batch = Vec::new();
-            for (index, entry) in shared.frames.entries.iter().enumerate() {
-                if stop.load(Ordering::Relaxed) {
-                    return;
-                }
-                let read = |m: Option<recording::frames::Paired>| -> Option<BevMap> {
-                    let raw = shared.recording.read(&m?.message).ok()?;
-                    match frames::decode(&raw).ok()? {
-                        Decoded::BevMap(map) => Some(map),
-                        _ => None,
-                    }
-                };
-                let score = match (read(entry.bev_gt), read(entry.bev_pred)) {
-                    (Some(gt), Some(pred)) => FrameScore::from_maps(index, entry.stamp_ns, &gt, &pred).ok(),
-                    _ => None,
-                };
-                batch.push((index, score));
-                if batch.len() >= 32 || index + 1 == total {
-                    let done = index + 1;
-                    if replies.send(Reply::Scores { done, total, batch: std::mem::take(&mut batch) }).is_err()
-                    {
-                        return;
-                    }
-                    wake();
-                }
-            }
-            if total == 0 {
-                let _ = replies.send(Reply::Scores { done: 0, total: 0, batch: Vec::new() });
-            }
-        });
+        let scoring = Scoring {
+            shared: self.worker.opened.clone(),
+            replies: self.worker.replies.clone(),
+            wake: self.worker.wake.clone(),
+            stop: self.stop_scoring.clone(),
+            next: 0,
+        };
+        spawn(move || scoring.run());
     }
 
     /// Decodes the message of `topic` at or before `time_ns` as a field tree, on a thread.
     pub fn inspect(&self, topic: String, time_ns: u64) {
-        let (shared, replies, wake) = (self.opened.clone(), self.replies.clone(), self.wake.clone());
-        std::thread::spawn(move || {
+        let (shared, replies, wake) =
+            (self.worker.opened.clone(), self.worker.replies.clone(), self.worker.wake.clone());
+        spawn(move || {
             let recording = &shared.recording;
             let Some((channel, info)) = recording.channel_by_topic(&topic) else { return };
             let Some(message) = recording
@@ -293,10 +398,72 @@ impl Loader {
     }
 }
 
+/// The scores of every frame, a batch at a time.
+struct Scoring {
+    shared: Arc<OpenedShared>,
+    replies: Sender<Reply>,
+    wake: Arc<dyn Fn() + Send + Sync>,
+    stop: Arc<AtomicBool>,
+    /// The first frame not yet scored.
+    next: usize,
+}
+
+/// Frames per posted batch of scores (in the browser, per task between two frames).
+const SCORE_BATCH: usize = if cfg!(target_arch = "wasm32") { 4 } else { 32 };
+
+impl Scoring {
+    /// Scores the next batch and posts it; true while frames remain.
+    fn step(&mut self) -> bool {
+        let entries = &self.shared.frames.entries;
+        let total = entries.len();
+        if total == 0 {
+            let _ = self.replies.send(Reply::Scores { done: 0, total: 0, batch: Vec::new() });
+            return false;
+        }
+        if self.stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        let read = |m: Option<recording::frames::Paired>| -> Option<BevMap> {
+            let raw = self.shared.recording.read(&m?.message).ok()?;
+            match frames::decode(&raw).ok()? {
+                Decoded::BevMap(map) => Some(map),
+                _ => None,
+            }
+        };
+        let end = (self.next + SCORE_BATCH).min(total);
+        let batch: Vec<_> = (self.next..end)
+            .map(|index| {
+                let entry = &entries[index];
+                let score = match (read(entry.bev_gt), read(entry.bev_pred)) {
+                    (Some(gt), Some(pred)) => FrameScore::from_maps(index, entry.stamp_ns, &gt, &pred).ok(),
+                    _ => None,
+                };
+                (index, score)
+            })
+            .collect();
+        self.next = end;
+        if self.replies.send(Reply::Scores { done: end, total, batch }).is_err() {
+            return false;
+        }
+        (self.wake)();
+        end < total
+    }
+
+    /// Natively the whole run on its thread; in the browser one batch per task.
+    fn run(mut self) {
+        #[cfg(not(target_arch = "wasm32"))]
+        while self.step() {}
+        #[cfg(target_arch = "wasm32")]
+        if self.step() {
+            spawn(move || self.run());
+        }
+    }
+}
+
 impl Drop for Loader {
     fn drop(&mut self) {
         self.stop_scoring.store(true, Ordering::Relaxed);
-        let (lock, cvar) = &*self.queue;
+        let (lock, cvar) = &*self.worker.queue;
         if let Ok(mut q) = lock.lock() {
             q.stop = true;
             cvar.notify_all();

@@ -6,89 +6,105 @@ mod jobs;
 pub mod loader;
 mod timeline;
 
-use std::path::PathBuf;
+#[cfg(target_arch = "wasm32")]
+pub use app::{Startup, ViewerApp};
 
-use anyhow::Context as _;
+#[cfg(not(target_arch = "wasm32"))]
+pub use desktop::*;
 
-/// The sample walk opened when no file is given.
-pub const SAMPLE_WALK: &str = "sample_logs/walk_clean.mcap";
+/// The window's command line and start-up (the browser build starts in `web`).
+#[cfg(not(target_arch = "wasm32"))]
+mod desktop {
+    use std::path::PathBuf;
 
-#[derive(Debug, clap::Args)]
-pub struct ViewArgs {
-    /// The MCAP recording to show (default: the bundled sample walk, sample_logs/walk_clean.mcap).
-    pub file: Option<PathBuf>,
-    /// Frame to show first.
-    #[arg(long, default_value_t = 0)]
-    pub frame: usize,
-    /// Save a PNG of the window once the first frame is drawn and the recording scored, then exit.
-    #[arg(long)]
-    pub screenshot: Option<PathBuf>,
-    /// Window size in points, WIDTHxHEIGHT.
-    #[arg(long, default_value = "1600x1000")]
-    pub size: String,
-    /// Memory for decoded frames, MiB.
-    #[arg(long, default_value_t = 1024)]
-    pub cache_mb: usize,
-    /// Frame-decoding threads.
-    #[arg(long, default_value_t = 2)]
-    pub workers: usize,
-    /// Ignore the remembered layout and settings.
-    #[arg(long)]
-    pub fresh: bool,
-}
+    use anyhow::Context as _;
 
-/// The sample walk: relative to the working directory, else to the repository this binary was built in.
-fn default_file() -> PathBuf {
-    let here = PathBuf::from(SAMPLE_WALK);
-    if here.exists() {
-        return here;
+    use super::app;
+
+    /// The sample walk opened when no file is given.
+    pub const SAMPLE_WALK: &str = "sample_logs/walk_clean.mcap";
+
+    #[derive(Debug, clap::Args)]
+    pub struct ViewArgs {
+        /// The MCAP recording to show (default: the bundled sample walk, sample_logs/walk_clean.mcap).
+        pub file: Option<PathBuf>,
+        /// Frame to show first.
+        #[arg(long, default_value_t = 0)]
+        pub frame: usize,
+        /// Save a PNG of the window once the first frame is drawn and the recording scored, then exit.
+        #[arg(long)]
+        pub screenshot: Option<PathBuf>,
+        /// Window size in points, WIDTHxHEIGHT.
+        #[arg(long, default_value = "1600x1000")]
+        pub size: String,
+        /// Memory for decoded frames, MiB.
+        #[arg(long, default_value_t = 1024)]
+        pub cache_mb: usize,
+        /// Frame-decoding threads.
+        #[arg(long, default_value_t = 2)]
+        pub workers: usize,
+        /// Ignore the remembered layout and settings.
+        #[arg(long)]
+        pub fresh: bool,
     }
-    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(SAMPLE_WALK);
-    if built.exists() { built } else { here }
-}
 
-fn parse_size(text: &str) -> anyhow::Result<[f32; 2]> {
-    let (w, h) = text.split_once('x').context("--size must look like 1600x1000")?;
-    let w: f32 = w.trim().parse().context("--size width")?;
-    let h: f32 = h.trim().parse().context("--size height")?;
-    anyhow::ensure!(
-        (200.0..=16384.0).contains(&w) && (200.0..=16384.0).contains(&h),
-        "--size {w}x{h} out of range"
-    );
-    Ok([w, h])
-}
+    /// The sample walk: relative to the working directory, else to the repository this binary was built in.
+    fn default_file() -> PathBuf {
+        let here = PathBuf::from(SAMPLE_WALK);
+        if here.exists() {
+            return here;
+        }
+        let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(SAMPLE_WALK);
+        if built.exists() { built } else { here }
+    }
 
-pub fn run(args: ViewArgs) -> anyhow::Result<()> {
-    let size = parse_size(&args.size)?;
-    let startup = app::Startup {
-        file: Some(args.file.unwrap_or_else(default_file)),
-        first_frame: args.frame,
-        screenshot: args.screenshot,
-        cache_bytes: args.cache_mb.max(64) << 20,
-        workers: args.workers.clamp(1, 16),
-        fresh: args.fresh,
-    };
-    let options = eframe::NativeOptions {
-        viewport: egui::ViewportBuilder::default()
-            .with_title("hpano viewer")
-            .with_inner_size(size)
-            .with_drag_and_drop(true),
-        renderer: eframe::Renderer::Wgpu,
-        ..Default::default()
-    };
-    eframe::run_native("hpano", options, Box::new(move |cc| Ok(Box::new(app::ViewerApp::new(cc, startup)))))
+    fn parse_size(text: &str) -> anyhow::Result<[f32; 2]> {
+        let (w, h) = text.split_once('x').context("--size must look like 1600x1000")?;
+        let w: f32 = w.trim().parse().context("--size width")?;
+        let h: f32 = h.trim().parse().context("--size height")?;
+        anyhow::ensure!(
+            (200.0..=16384.0).contains(&w) && (200.0..=16384.0).contains(&h),
+            "--size {w}x{h} out of range"
+        );
+        Ok([w, h])
+    }
+
+    pub fn run(args: ViewArgs) -> anyhow::Result<()> {
+        let size = parse_size(&args.size)?;
+        let startup = app::Startup {
+            file: Some(args.file.unwrap_or_else(default_file)),
+            first_frame: args.frame,
+            screenshot: args.screenshot,
+            cache_bytes: args.cache_mb.max(64) << 20,
+            workers: args.workers.clamp(1, 16),
+            fresh: args.fresh,
+        };
+        let options = eframe::NativeOptions {
+            viewport: egui::ViewportBuilder::default()
+                .with_title("hpano viewer")
+                .with_inner_size(size)
+                .with_drag_and_drop(true),
+            renderer: eframe::Renderer::Wgpu,
+            ..Default::default()
+        };
+        eframe::run_native(
+            "hpano",
+            options,
+            Box::new(move |cc| Ok(Box::new(app::ViewerApp::new(cc, startup)))),
+        )
         .map_err(|err| anyhow::anyhow!("the viewer window failed: {err}"))
-}
+    }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+    #[cfg(test)]
+    mod tests {
+        use super::*;
 
-    #[test]
-    fn size_parses_and_rejects_nonsense() {
-        assert_eq!(parse_size("800x500").unwrap(), [800.0, 500.0]);
-        assert!(parse_size("800").is_err());
-        assert!(parse_size("0x500").is_err());
-        assert!(parse_size("axb").is_err());
+        #[test]
+        fn size_parses_and_rejects_nonsense() {
+            assert_eq!(parse_size("800x500").unwrap(), [800.0, 500.0]);
+            assert!(parse_size("800").is_err());
+            assert!(parse_size("0x500").is_err());
+            assert!(parse_size("axb").is_err());
+        }
     }
 }
