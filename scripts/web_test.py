@@ -178,7 +178,8 @@ def main():
             time.sleep(3)
             state = driver.script("const d = document.body.dataset;"
                                   "return {rect: d.panoramaRect, dpr: window.devicePixelRatio, frame: d.frame,"
-                                  " longest: d.longestTaskMs || null, fetched: d.fetchedMs || null};") | {"first": state["first"]}
+                                  " longest: d.longestTaskMs || null, longest_what: d.longestTask || null,"
+                                  " fetched: d.fetchedMs || null};") | {"first": state["first"]}
             shot = base64.b64decode(driver.call("GET", f"/session/{driver.session}/screenshot"))
     finally:
         driver.quit()
@@ -201,6 +202,7 @@ def main():
         "fetched_ms": float(state["fetched"]) if state.get("fetched") else None,
         "frame": int(state["frame"]),
         "longest_task_ms": float(state["longest"]) if state.get("longest") else None,
+        "longest_task": state.get("longest_what"),
         "screenshot": [width, height],
         "panorama_rect_px": [x, y, w, h],
         "page_colours": page_colours, "page_luminance_std": round(page_std, 1),

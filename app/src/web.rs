@@ -7,7 +7,8 @@
 //! `data-first-frame-ms` (milliseconds from navigation start to the first drawn frame of a recording),
 //! `data-fetched-ms` (to the end of fetching the first recording),
 //! `data-frame` (the frame on screen), `data-panorama-rect` (`x,y,w,h` in CSS pixels of the panorama
-//! panel) and `data-longest-task-ms` (the longest piece of background work run between two frames).
+//! panel), `data-longest-task-ms` and `data-longest-task` (the longest piece of background work run
+//! between two frames, and what it was).
 
 use std::cell::RefCell;
 
@@ -208,9 +209,11 @@ pub fn download(name: &str, bytes: &[u8], mime: &str) -> Result<(), String> {
 /// records the time from navigation start.
 pub fn frame_shown(index: usize, panorama: Option<egui::Rect>) {
     if let Some(body) = document().and_then(|d| d.body()) {
-        let longest = format!("{:.0}", crate::view::loader::longest_task_ms());
+        let (ms, what) = crate::view::loader::longest_task();
+        let longest = format!("{ms:.0}");
         if body.get_attribute("data-longest-task-ms").as_deref() != Some(longest.as_str()) {
             let _ = body.set_attribute("data-longest-task-ms", &longest);
+            let _ = body.set_attribute("data-longest-task", what);
         }
     }
     let report = Some((index, panorama));

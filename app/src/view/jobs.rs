@@ -340,7 +340,7 @@ mod tests {
     #[test]
     fn drift_and_refinement_run_on_the_sample_walk() {
         let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(super::super::SAMPLE_WALK);
-        let opened = super::super::loader::open(&walk).unwrap();
+        let opened = super::super::loader::open_source(super::super::loader::Source::Path(walk)).unwrap();
         let mut runner = JobRunner::default();
         runner.set_recording(&opened);
         let frame = recording::frames::load_frame(&opened.recording, &opened.frames, 0, &opened.tf).unwrap();

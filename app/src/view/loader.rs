@@ -46,7 +46,10 @@ pub enum Source {
     Path(PathBuf),
     /// Natively only the tests open bytes (the browser's way in).
     #[cfg_attr(not(target_arch = "wasm32"), allow(dead_code))]
-    Bytes { name: String, bytes: Vec<u8> },
+    Bytes {
+        name: String,
+        bytes: Vec<u8>,
+    },
 }
 
 impl Source {
@@ -59,13 +62,8 @@ impl Source {
     }
 }
 
-/// Opens, indexes and pairs a recording (run off the UI thread: indexing a large file takes a while).
-#[cfg(not(target_arch = "wasm32"))]
-pub fn open(path: &std::path::Path) -> Result<Opened, String> {
-    open_source(Source::Path(path.to_owned()))
-}
-
-/// [`open`] of a file or of bytes in memory.
+/// Opens, indexes and pairs a recording, from a file or from bytes in memory (run off the UI thread:
+/// indexing a large file takes a while).
 pub fn open_source(source: Source) -> Result<Opened, String> {
     let path = source.name();
     let recording = match source {
@@ -129,31 +127,34 @@ pub enum Reply {
     Inspected(InspectedMessage),
 }
 
-/// Runs `task` off the UI path: on a thread of its own natively; in the browser, as one of the short tasks
-/// [`pump`] runs between frames.
+/// Runs `task` (`what`: what it does) off the UI path: on a thread of its own natively; in the browser, as
+/// one of the short tasks [`pump`] runs between frames.
 #[cfg(not(target_arch = "wasm32"))]
-pub fn spawn(task: impl FnOnce() + Send + 'static) {
-    std::thread::spawn(task);
+pub fn spawn(what: &'static str, task: impl FnOnce() + Send + 'static) {
+    // Named after its work, for debuggers and profilers.
+    if let Err(err) = std::thread::Builder::new().name(what.to_owned()).spawn(task) {
+        eprintln!("hpano: could not start a thread for {what}: {err}");
+    }
 }
 
 #[cfg(target_arch = "wasm32")]
 thread_local! {
-    static TASKS: RefCell<VecDeque<Box<dyn FnOnce()>>> = RefCell::new(VecDeque::new());
-    /// The longest task so far, milliseconds: how long the page was held up at worst.
-    static LONGEST_TASK_MS: std::cell::Cell<f64> = const { std::cell::Cell::new(0.0) };
+    static TASKS: RefCell<VecDeque<(&'static str, Box<dyn FnOnce()>)>> = RefCell::new(VecDeque::new());
+    /// The longest task so far and what it was: how long the page was held up at worst.
+    static LONGEST_TASK: std::cell::Cell<(f64, &'static str)> = const { std::cell::Cell::new((0.0, "")) };
 }
 
-/// The longest task [`pump`] has run, milliseconds.
+/// The longest task [`pump`] has run: milliseconds, and what it did.
 #[cfg(target_arch = "wasm32")]
-pub fn longest_task_ms() -> f64 {
-    LONGEST_TASK_MS.with(|longest| longest.get())
+pub fn longest_task() -> (f64, &'static str) {
+    LONGEST_TASK.with(|longest| longest.get())
 }
 
 /// Queues `task` for [`pump`] (the browser has no threads; long work is cut into tasks that queue their
 /// own continuation).
 #[cfg(target_arch = "wasm32")]
-pub fn spawn(task: impl FnOnce() + Send + 'static) {
-    TASKS.with(|tasks| tasks.borrow_mut().push_back(Box::new(task)));
+pub fn spawn(what: &'static str, task: impl FnOnce() + Send + 'static) {
+    TASKS.with(|tasks| tasks.borrow_mut().push_back((what, Box::new(task))));
 }
 
 /// Runs queued tasks, oldest first, until `budget` is spent (at least one task); true when some remain.
@@ -161,11 +162,15 @@ pub fn spawn(task: impl FnOnce() + Send + 'static) {
 pub fn pump(budget: Duration) -> bool {
     let start = web_time::Instant::now();
     loop {
-        let Some(task) = TASKS.with(|tasks| tasks.borrow_mut().pop_front()) else { return false };
+        let Some((what, task)) = TASKS.with(|tasks| tasks.borrow_mut().pop_front()) else { return false };
         let task_start = web_time::Instant::now();
         task();
         let ms = task_start.elapsed().as_secs_f64() * 1e3;
-        LONGEST_TASK_MS.with(|longest| longest.set(longest.get().max(ms)));
+        LONGEST_TASK.with(|longest| {
+            if ms > longest.get().0 {
+                longest.set((ms, what));
+            }
+        });
         if start.elapsed() >= budget {
             return TASKS.with(|tasks| !tasks.borrow().is_empty());
         }
@@ -174,7 +179,7 @@ pub fn pump(budget: Duration) -> bool {
 
 /// Runs `open_source` off the UI path and posts the result.
 pub fn open_in_background(source: Source, replies: Sender<Reply>, wake: impl Fn() + Send + 'static) {
-    spawn(move || {
+    spawn("opening the recording", move || {
         let path = source.name();
         let result = open_source(source);
         let _ = replies.send(Reply::Opened(Box::new(result), path));
@@ -268,7 +273,7 @@ impl Worker {
             _ => None,
         };
         match index {
-            Some(index) if self.decode(index) => spawn(move || self.run()),
+            Some(index) if self.decode(index) => spawn("decoding a frame", move || self.run()),
             _ => self.scheduled.store(false, Ordering::Relaxed),
         }
     }
@@ -323,7 +328,7 @@ impl Loader {
         #[cfg(not(target_arch = "wasm32"))]
         for _ in 0..workers.max(1) {
             let worker = worker.clone();
-            spawn(move || worker.run());
+            spawn("decoding frames", move || worker.run());
         }
         #[cfg(target_arch = "wasm32")]
         let _ = workers;
@@ -343,7 +348,7 @@ impl Loader {
             #[cfg(target_arch = "wasm32")]
             if !q.wanted.is_empty() && !self.worker.scheduled.swap(true, Ordering::Relaxed) {
                 let worker = self.worker.clone();
-                spawn(move || worker.run());
+                spawn("decoding a frame", move || worker.run());
             }
         }
     }
@@ -357,14 +362,14 @@ impl Loader {
             stop: self.stop_scoring.clone(),
             next: 0,
         };
-        spawn(move || scoring.run());
+        spawn("scoring frames", move || scoring.run());
     }
 
     /// Decodes the message of `topic` at or before `time_ns` as a field tree, on a thread.
     pub fn inspect(&self, topic: String, time_ns: u64) {
         let (shared, replies, wake) =
             (self.worker.opened.clone(), self.worker.replies.clone(), self.worker.wake.clone());
-        spawn(move || {
+        spawn("inspecting a message", move || {
             let recording = &shared.recording;
             let Some((channel, info)) = recording.channel_by_topic(&topic) else { return };
             let Some(message) = recording
@@ -455,7 +460,7 @@ impl Scoring {
         while self.step() {}
         #[cfg(target_arch = "wasm32")]
         if self.step() {
-            spawn(move || self.run());
+            spawn("scoring frames", move || self.run());
         }
     }
 }
