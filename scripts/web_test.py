@@ -2,8 +2,8 @@
 """Browser test of the web viewer: serves target/web with `hpano serve`, loads the page in headless
 Chromium (Debian's chromium + chromium-driver, driven over WebDriver with the standard library only), waits
 until the sample walk's first frame is drawn, takes a screenshot and checks it is not blank and that the
-panorama panel shows an image (many colours, real contrast), then prints the bundle size and the time
-from page load to the first frame.
+panorama panel shows an image (many colours, real contrast), drops a file on the page and waits until the
+viewer shows it, then prints the bundle size and the time from page load to the first frame.
 
 Usage: scripts/web_test.py HPANO_BINARY [--save docs/web_screenshot.png] [--json OUT.json]
 Run by scripts/test after scripts/web; exits non-zero on any failure.
@@ -181,6 +181,25 @@ def main():
                                   " longest: d.longestTaskMs || null, longest_what: d.longestTask || null,"
                                   " fetched: d.fetchedMs || null};") | {"first": state["first"]}
             shot = base64.b64decode(driver.call("GET", f"/session/{driver.session}/screenshot"))
+            # Drop a file on the page as a user would (a File in a DragEvent's DataTransfer, here the walk's
+            # bytes under another name) and wait until the viewer shows its first frame.
+            driver.script(
+                "fetch('walk_clean.mcap').then(r => r.arrayBuffer()).then(buf => {"
+                " const dt = new DataTransfer();"
+                " dt.items.add(new File([buf], 'dropped_walk.mcap'));"
+                " const canvas = document.getElementById('hpano_canvas');"
+                " for (const kind of ['dragenter', 'dragover', 'drop'])"
+                "  canvas.dispatchEvent(new DragEvent(kind, {dataTransfer: dt, bubbles: true, cancelable: true}));"
+                "}); return true;")
+            dropped_at, dropped = time.time(), None
+            while time.time() < dropped_at + TIMEOUT_S:
+                dropped = driver.script("return document.body.dataset.recording || null;")
+                if dropped == "dropped_walk.mcap":
+                    break
+                time.sleep(0.1)
+            else:
+                raise SystemExit(f"web_test: the dropped file was not shown within {TIMEOUT_S} s ({dropped})")
+            drop_s = time.time() - dropped_at
     finally:
         driver.quit()
         chromedriver.terminate()
@@ -199,6 +218,7 @@ def main():
     pano_colours, pano_std = region_stats(png, x, y, w, h)
     result = {
         "first_frame_ms": float(state["first"]),
+        "drop_to_frame_s": round(drop_s, 2),
         "fetched_ms": float(state["fetched"]) if state.get("fetched") else None,
         "frame": int(state["frame"]),
         "longest_task_ms": float(state["longest"]) if state.get("longest") else None,

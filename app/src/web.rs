@@ -6,7 +6,7 @@
 //! For the browser test (`scripts/web_test.py`) and whoever watches the page, `<body>` carries
 //! `data-first-frame-ms` (milliseconds from navigation start to the first drawn frame of a recording),
 //! `data-fetched-ms` (to the end of fetching the first recording),
-//! `data-frame` (the frame on screen), `data-panorama-rect` (`x,y,w,h` in CSS pixels of the panorama
+//! `data-recording` and `data-frame` (the recording and frame on screen), `data-panorama-rect` (`x,y,w,h` in CSS pixels of the panorama
 //! panel), `data-longest-task-ms` and `data-longest-task` (the longest piece of background work run
 //! between two frames, and what it was).
 
@@ -33,7 +33,7 @@ thread_local! {
     /// The app's context, to wake it when a recording arrives.
     static CONTEXT: RefCell<Option<egui::Context>> = const { RefCell::new(None) };
     /// The last frame reported on `<body>`.
-    static REPORTED: RefCell<Option<(usize, Option<egui::Rect>)>> = const { RefCell::new(None) };
+    static REPORTED: RefCell<Option<(String, usize, Option<egui::Rect>)>> = const { RefCell::new(None) };
 }
 
 fn document() -> Option<web_sys::Document> {
@@ -207,7 +207,7 @@ pub fn download(name: &str, bytes: &[u8], mime: &str) -> Result<(), String> {
 
 /// Reports the frame on screen on `<body>` (once per change); the first one hides the status line and
 /// records the time from navigation start.
-pub fn frame_shown(index: usize, panorama: Option<egui::Rect>) {
+pub fn frame_shown(recording: &str, index: usize, panorama: Option<egui::Rect>) {
     if let Some(body) = document().and_then(|d| d.body()) {
         let (ms, what) = crate::view::loader::longest_task();
         let longest = format!("{ms:.0}");
@@ -216,7 +216,7 @@ pub fn frame_shown(index: usize, panorama: Option<egui::Rect>) {
             let _ = body.set_attribute("data-longest-task", what);
         }
     }
-    let report = Some((index, panorama));
+    let report = Some((recording.to_owned(), index, panorama));
     if REPORTED.with(|r| *r.borrow() == report) {
         return;
     }
@@ -230,6 +230,7 @@ pub fn frame_shown(index: usize, panorama: Option<egui::Rect>) {
             &format!("hpano: first frame drawn {now:.0} ms after navigation start").into(),
         );
     }
+    let _ = body.set_attribute("data-recording", recording);
     let _ = body.set_attribute("data-frame", &index.to_string());
     if let Some(rect) = panorama {
         let rect = format!("{:.0},{:.0},{:.0},{:.0}", rect.min.x, rect.min.y, rect.width(), rect.height());

@@ -713,8 +713,11 @@ impl ViewerApp {
         #[cfg(not(target_arch = "wasm32"))]
         self.export.show(ui.ctx());
         #[cfg(target_arch = "wasm32")]
-        if let Some(frame) = self.session.as_ref().and_then(|s| s.shown.as_ref()) {
-            crate::web::frame_shown(frame.frame.index, self.plugin_rects.get("panorama").copied());
+        if let Some(session) = &self.session
+            && let Some(frame) = &session.shown
+        {
+            let panorama = self.plugin_rects.get("panorama").copied();
+            crate::web::frame_shown(&session.info.name, frame.frame.index, panorama);
         }
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(index);
