@@ -1038,6 +1038,46 @@ mod tests {
         }
     }
 
+    /// The browser's decoders on damaged streams (bits flipped, cut short): an error or at most `limit`
+    /// bytes, never a panic or an unbounded output.
+    #[test]
+    fn pure_rust_decoders_survive_damaged_streams() {
+        let data: Vec<u8> =
+            (0..50_000u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 11) as u8 % 13).collect();
+        let zstd_bytes = zstd::encode_all(&data[..], 3).unwrap();
+        let mut lz4_bytes = Vec::new();
+        {
+            let mut encoder = lz4::EncoderBuilder::new().build(&mut lz4_bytes).unwrap();
+            std::io::Write::write_all(&mut encoder, &data).unwrap();
+            encoder.finish().1.unwrap();
+        }
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (state >> 33) as usize
+        };
+        let limit = data.len() as u64 + 1;
+        for (kind, bytes) in [("zstd", &zstd_bytes), ("lz4", &lz4_bytes)] {
+            let mut errors = 0;
+            for round in 0..400 {
+                let mut damaged = bytes.clone();
+                if round % 2 == 0 {
+                    for _ in 0..1 + next() % 4 {
+                        let at = next() % damaged.len();
+                        damaged[at] ^= 1 << (next() % 8);
+                    }
+                } else {
+                    damaged.truncate(next() % bytes.len());
+                }
+                let mut out = Vec::new();
+                errors += decompress_pure(kind, &damaged, limit, &mut out).is_err() as usize;
+                assert!(out.len() as u64 <= limit, "{kind} round {round}: {} bytes", out.len());
+            }
+            // Most damage is noticed (the rest flips literal bytes, or cuts a trailing checksum).
+            assert!(errors > 200, "{kind}: only {errors} of 400 damaged streams were refused");
+        }
+    }
+
     #[test]
     fn rejects_non_mcap_and_empty() {
         assert!(matches!(
