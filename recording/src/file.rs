@@ -1008,19 +1008,23 @@ impl IndexBuilder<'_> {
 mod tests {
     use super::*;
 
+    /// `data` compressed by the C zstd and lz4 libraries, as native writers store chunks.
+    fn compressed_by_c(data: &[u8]) -> (Vec<u8>, Vec<u8>) {
+        let zstd_bytes = zstd::encode_all(data, 3).unwrap();
+        let mut lz4_bytes = Vec::new();
+        let mut encoder = lz4::EncoderBuilder::new().build(&mut lz4_bytes).unwrap();
+        std::io::Write::write_all(&mut encoder, data).unwrap();
+        encoder.finish().1.unwrap();
+        (zstd_bytes, lz4_bytes)
+    }
+
     /// The browser's pure-Rust decoders read what the C libraries write, byte for byte, stop at the limit,
     /// and refuse garbage with an error.
     #[test]
     fn pure_rust_decoders_match_the_c_ones() {
         let data: Vec<u8> =
             (0..200_000u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 13) as u8 % 7).collect();
-        let zstd_bytes = zstd::encode_all(&data[..], 3).unwrap();
-        let mut lz4_bytes = Vec::new();
-        {
-            let mut encoder = lz4::EncoderBuilder::new().build(&mut lz4_bytes).unwrap();
-            std::io::Write::write_all(&mut encoder, &data).unwrap();
-            encoder.finish().1.unwrap();
-        }
+        let (zstd_bytes, lz4_bytes) = compressed_by_c(&data);
         for (kind, bytes) in [("zstd", &zstd_bytes), ("lz4", &lz4_bytes)] {
             let (mut c, mut pure) = (Vec::new(), Vec::new());
             decompress(kind, bytes, u64::MAX, &mut c).unwrap();
@@ -1044,13 +1048,7 @@ mod tests {
     fn pure_rust_decoders_survive_damaged_streams() {
         let data: Vec<u8> =
             (0..50_000u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 11) as u8 % 13).collect();
-        let zstd_bytes = zstd::encode_all(&data[..], 3).unwrap();
-        let mut lz4_bytes = Vec::new();
-        {
-            let mut encoder = lz4::EncoderBuilder::new().build(&mut lz4_bytes).unwrap();
-            std::io::Write::write_all(&mut encoder, &data).unwrap();
-            encoder.finish().1.unwrap();
-        }
+        let (zstd_bytes, lz4_bytes) = compressed_by_c(&data);
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = move || {
             state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);

@@ -113,8 +113,8 @@ pub struct ViewerApp {
     export: crate::export::ExportDialog,
     /// The plugins' background jobs (calibration refinement, drift run, calibration files).
     jobs: super::jobs::JobRunner,
-    /// Where each plugin was drawn last frame (the browser test finds the panorama by it).
-    plugin_rects: BTreeMap<String, egui::Rect>,
+    /// Where the panorama plugin was drawn last frame (the browser test finds the panorama by it).
+    panorama_rect: Option<egui::Rect>,
 }
 
 #[derive(Debug, Default, PartialEq)]
@@ -172,7 +172,7 @@ impl ViewerApp {
             #[cfg(not(target_arch = "wasm32"))]
             export: Default::default(),
             jobs: Default::default(),
-            plugin_rects: BTreeMap::new(),
+            panorama_rect: None,
         };
         if let Some(path) = startup.file {
             app.open(ctx, path);
@@ -480,7 +480,7 @@ impl ViewerApp {
     }
 
     fn plugins_ui(&mut self, ui: &mut Ui) {
-        let Self { plugins, persisted, session, timeline, textures, plugin_rects, .. } = self;
+        let Self { plugins, persisted, session, timeline, textures, panorama_rect, .. } = self;
         let empty = RecordingInfo::default();
         let (frame, info) = match session {
             Some(s) => (s.shown.as_deref(), &s.info),
@@ -509,7 +509,9 @@ impl ViewerApp {
                         };
                         plugin.ui(ui, &mut ctx);
                     });
-                    plugin_rects.insert(plugin.id().to_owned(), shown.response.rect);
+                    if plugin.id() == "panorama" {
+                        *panorama_rect = Some(shown.response.rect);
+                    }
                 }
             };
         let selection = &mut persisted.selection;
@@ -716,8 +718,7 @@ impl ViewerApp {
         if let Some(session) = &self.session
             && let Some(frame) = &session.shown
         {
-            let panorama = self.plugin_rects.get("panorama").copied();
-            crate::web::frame_shown(&session.info.name, frame.frame.index, panorama);
+            crate::web::frame_shown(&session.info.name, frame.frame.index, self.panorama_rect);
         }
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(index);
