@@ -4,6 +4,7 @@
 #      are seed 2, so neither set contains them), into target/tiny/ (reused when present);
 #   2. `hpano train` of the four rows of the paper's Table 4 (base = no SDA, no SGC; +SDA; +SGC; +AUG);
 #   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3).
+# Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder.
 # Usage: scripts/train_tiny.sh [data|train ROW|eval ROW|baseline|noise ROW|all]
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row.
 # Runs at nice 19; a row takes about 15 min on 2 shared cores. Not part of CI.
@@ -50,7 +51,7 @@ train() {
   local row=$1
   # shellcheck disable=SC2046
   run train --config tiny --data $(train_files) --out "$work/tiny_$row.safetensors" --epochs "$epochs" \
-    --frame-stride 3 --seed 1 $(row_flags "$row")
+    --frame-stride 3 --seed 1 --class-balance 0.5 $(row_flags "$row")
 }
 
 evaluate() {

@@ -427,6 +427,39 @@ fn soft_target_loss_is_the_mixture_of_hard_losses() -> Result<()> {
 }
 
 #[test]
+fn class_weighted_loss_matches_a_hand_computed_case() -> Result<()> {
+    use humanoidpano::model::train::{balanced_class_weights, weighted_masked_cross_entropy};
+    // Two counted cells with uniform logits over 3 classes (loss ln 3 each) and one with a sure class 0.
+    let mut logits = vec![0f32; 3 * 4];
+    logits[0] = 20.0; // class 0 at cell 0 (channel-major: class * 4 + cell)
+    let logits = Tensor::from_vec(logits, (1, 3, 2, 2), &DEV)?;
+    let (t, m) = one_hot_targets(&[Some(0), Some(1), Some(2), None], 3, 2, 2, &DEV)?;
+    let (t, m) = (t.unsqueeze(0)?, m.unsqueeze(0)?);
+    let w = [1.0f32, 2.0, 3.0];
+    let l = weighted_masked_cross_entropy(&logits, &t, &m, &w)?.to_scalar::<f32>()?;
+    // Cell 0: -ln p0 with p0 = e^20 / (e^20 + 2), about 0; cells 1 and 2: ln 3 with weights 2 and 3.
+    let cell0 = (2.0 * (-20f64).exp()).ln_1p();
+    let expected = ((cell0 + 5.0 * 3f64.ln()) / 6.0) as f32;
+    assert!((l - expected).abs() < 1e-5, "{l} vs {expected}");
+    // All-ones weights give the unweighted loss; a wrong weight count is an error.
+    let plain = masked_cross_entropy(&logits, &t, &m)?.to_scalar::<f32>()?;
+    let ones = weighted_masked_cross_entropy(&logits, &t, &m, &[1.0; 3])?.to_scalar::<f32>()?;
+    assert!((plain - ones).abs() < 1e-6);
+    assert!(weighted_masked_cross_entropy(&logits, &t, &m, &[1.0; 2]).is_err());
+
+    // Median-frequency weights: median of the present counts (100, 400, 1600) is 400.
+    let w = balanced_class_weights(&[100, 0, 400, 1600], 1.0, 10.0);
+    assert_eq!(w, vec![4.0, 1.0, 1.0, 0.25]);
+    let w = balanced_class_weights(&[100, 0, 400, 1600], 0.5, 10.0);
+    assert_eq!(w, vec![2.0, 1.0, 1.0, 0.5]);
+    // Clipped to [1/10, 10]; power 0 and no counts give ones.
+    assert_eq!(balanced_class_weights(&[1, 1000, 100_000], 1.0, 10.0), vec![10.0, 1.0, 0.1]);
+    assert_eq!(balanced_class_weights(&[5, 7], 0.0, 10.0), vec![1.0, 1.0]);
+    assert_eq!(balanced_class_weights(&[0, 0], 1.0, 10.0), vec![1.0, 1.0]);
+    Ok(())
+}
+
+#[test]
 fn training_fits_one_frame() -> Result<()> {
     use humanoidpano::model::train::Example;
     let cfg = tiny_test_config();

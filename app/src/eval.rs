@@ -60,6 +60,50 @@ struct Report<'a> {
     noise_deg: Option<(f64, f64)>,
     metrics: &'a Metrics,
     class_names: Vec<&'static str>,
+    /// Scored cells split by whether they hold a BEV query (model runs only).
+    queries: Option<QueryCoverage>,
+}
+
+/// How the scored (ground-truth observed) cells split into cells that hold a BEV query, i.e. a LiDAR
+/// point, and cells the decoder has to fill from their neighbours; accuracy on each.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+struct QueryCoverage {
+    scored_cells: u64,
+    queried_cells: u64,
+    correct_queried: u64,
+    correct_other: u64,
+}
+
+impl QueryCoverage {
+    fn add(&mut self, gt: &[u8], observed: &[bool], pred: &[u8], query_mask: &[u8]) {
+        for (((&g, &o), &p), &q) in gt.iter().zip(observed).zip(pred).zip(query_mask) {
+            if !o {
+                continue;
+            }
+            self.scored_cells += 1;
+            let hit = u64::from(g == p);
+            if q != 0 {
+                self.queried_cells += 1;
+                self.correct_queried += hit;
+            } else {
+                self.correct_other += hit;
+            }
+        }
+    }
+
+    fn line(&self) -> String {
+        let ratio = |a: u64, b: u64| {
+            if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) }
+        };
+        format!(
+            "BEV queries: {} of the {} scored cells ({}) hold a LiDAR query; Acc {} on those, {} on the rest",
+            self.queried_cells,
+            self.scored_cells,
+            ratio(self.queried_cells, self.scored_cells),
+            ratio(self.correct_queried, self.queried_cells),
+            ratio(self.correct_other, self.scored_cells - self.queried_cells),
+        )
+    }
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -80,6 +124,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut cm = ConfusionMatrix::new(NUM_CLASSES)?;
     let mut gts: Vec<(Vec<u8>, Vec<bool>)> = Vec::new();
     let mut frames = 0usize;
+    let mut coverage = QueryCoverage::default();
     for path in &args.files {
         let (rec, index, tf) = open(path)?;
         let picked: Vec<usize> = (0..index.len()).step_by(args.frame_stride.max(1)).collect();
@@ -106,6 +151,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
             let (pred, _) = predict(&out.logits)?;
             cm.add_slices(&gt.labels, &pred[0], Some(&gt.observed))?;
+            coverage.add(&gt.labels, &gt.observed, &pred[0], &queries.mask());
         }
         bar.finish_and_clear();
     }
@@ -135,11 +181,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
             noise_deg: args.noise,
             metrics: &metrics,
             class_names: CLASSES.iter().map(|c| c.name).collect(),
+            queries: model.is_some().then_some(coverage),
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
     print_tables(&method, frames, args.noise, &metrics);
+    if model.is_some() {
+        println!();
+        println!("{}", coverage.line());
+    }
     Ok(())
 }
 
@@ -169,4 +220,24 @@ fn print_tables(method: &str, frames: usize, noise: Option<(f64, f64)>, m: &Metr
     println!("|---|---|{}", "---|".repeat(names.len()));
     let per: Vec<String> = m.iou.iter().map(|&v| pct(v)).collect();
     println!("| {method} | {} | {} |", pct(m.m_iou), per.join(" | "));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn query_coverage_splits_the_scored_cells() {
+        let mut c = QueryCoverage::default();
+        // Cells: scored & queried & right, scored & queried & wrong, scored & unqueried & right,
+        // unscored (ignored), scored & unqueried & wrong.
+        c.add(&[1, 2, 3, 4, 5], &[true, true, true, false, true], &[1, 0, 3, 4, 0], &[1, 1, 0, 1, 0]);
+        assert_eq!((c.scored_cells, c.queried_cells, c.correct_queried, c.correct_other), (4, 2, 1, 1));
+        assert_eq!(
+            c.line(),
+            "BEV queries: 2 of the 4 scored cells (50.0 %) hold a LiDAR query; Acc 50.0 % on those, 50.0 % on \
+             the rest"
+        );
+        assert!(QueryCoverage::default().line().contains("(-)"));
+    }
 }

@@ -11,7 +11,7 @@ use humanoidpano::equirect::Equirect;
 use humanoidpano::image::{DepthImage, RgbImage};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{GridSpec, PreparedFrame, prepare_frame, resample_labels, resize_rgb};
-use humanoidpano::model::train::{Example, Trainer, TrainerParams};
+use humanoidpano::model::train::{Example, Trainer, TrainerParams, balanced_class_weights};
 use humanoidpano::model::weights::{Weights, load_into_varmap, save_varmap};
 use humanoidpano::model::{ModelConfig, SamplerPadding};
 use humanoidpano::projection::{ProjectionOptions, Projector};
@@ -62,6 +62,24 @@ pub struct TrainArgs {
     /// 360BEV's zero padding instead of the column wrap.
     #[arg(long)]
     pub zero_padding: bool,
+    /// Class-balanced loss: weight class L by (median class count / count of L)^POWER over the training
+    /// frames' labelled cells, clipped to [1/10, 10]. 0 (the default) is plain cross-entropy, 1 SegNet's
+    /// median-frequency balancing.
+    #[arg(long, default_value_t = 0.0)]
+    pub class_balance: f64,
+}
+
+/// Labelled (observed) cells per class over `samples`.
+pub(crate) fn class_counts(samples: &[TrainingSample], n_classes: usize) -> Vec<u64> {
+    let mut counts = vec![0u64; n_classes];
+    for s in samples {
+        for (&l, &o) in s.bev.labels.iter().zip(&s.bev.observed) {
+            if o && (l as usize) < n_classes {
+                counts[l as usize] += 1;
+            }
+        }
+    }
+    counts
 }
 
 /// Depth panorama size used for P (the network's D input is downsampled from it).
@@ -200,6 +218,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.batch == 0 || args.epochs == 0 {
         bail!("--batch and --epochs must be positive");
     }
+    if !(args.class_balance.is_finite() && (0.0..=2.0).contains(&args.class_balance)) {
+        bail!("--class-balance must be in [0, 2], got {}", args.class_balance);
+    }
     let samples = load_samples(&args.data, &cfg, args.frame_stride)?;
     if samples.is_empty() {
         bail!("no frame with /humanoidpano/bev/gt in {:?}", args.data);
@@ -214,6 +235,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
         cfg.grid.cols
     );
     let mut trainer = Trainer::new(&cfg, TrainerParams { lr: args.lr, ..Default::default() })?;
+    if args.class_balance > 0.0 {
+        let weights =
+            balanced_class_weights(&class_counts(&samples, cfg.n_classes), args.class_balance, 10.0);
+        let shown: Vec<String> = weights.iter().map(|w| format!("{w:.2}")).collect();
+        eprintln!("class weights: {}", shown.join(" "));
+        trainer.class_weights = Some(weights);
+    }
+    let weights_note = trainer.class_weights.as_ref().map_or_else(
+        || "none".to_string(),
+        |w| w.iter().map(|w| format!("{w:.4}")).collect::<Vec<_>>().join(","),
+    );
     let mut first_epoch = 0;
     if let Some(w) = &resume {
         load_into_varmap(&trainer.varmap, w)?;
@@ -264,6 +296,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 ("hpano.loss", format!("{mean:.5}")),
                 ("hpano.train_frames", samples.len().to_string()),
                 ("hpano.aug", args.aug.to_string()),
+                ("hpano.class_balance", args.class_balance.to_string()),
+                ("hpano.class_weights", weights_note.clone()),
             ],
         )?;
     }

@@ -47,19 +47,27 @@ pub fn conv2d_im2col(x_padded: &Tensor, weight: &Tensor, stride: usize) -> candl
 }
 
 /// Same-size ("same" zero padding, stride 1) convolution of a channels-last map: `x [B, H, W, C]`,
-/// `weight [Co, C, k, k]` (k odd) -> `[B, H, W, Co]`.
+/// `weight [Co, C, k, k]` (k odd), taps `dilation` cells apart -> `[B, H, W, Co]`.
 ///
-/// Padded by p = k / 2 and flattened to `[B, (H + 2p) (W + 2p), C]`, every tap (dy, dx) is one contiguous
-/// run of rows shifted by `dy (W + 2p) + dx`, so the patches are a concatenation of k^2 block copies. The
-/// product is computed for every column of the padded rows; the 2p border columns (which read across the
-/// row ends) are cut off afterwards.
-pub fn conv2d_same_channels_last(x: &Tensor, weight: &Tensor) -> candle_core::Result<Tensor> {
+/// Padded by p = dilation (k / 2) and flattened to `[B, (H + 2p) (W + 2p), C]`, every tap (dy, dx) is one
+/// contiguous run of rows shifted by `dilation (dy (W + 2p) + dx)`, so the patches are a concatenation of
+/// k^2 block copies. The product is computed for every column of the padded rows; the 2p border columns
+/// (which read across the row ends) are cut off afterwards.
+pub fn conv2d_same_channels_last(
+    x: &Tensor,
+    weight: &Tensor,
+    dilation: usize,
+) -> candle_core::Result<Tensor> {
     let (b, h, w, c) = x.dims4()?;
     let (co, ci, kh, kw) = weight.dims4()?;
-    if ci != c || kh != kw || kh % 2 == 0 {
-        candle_core::bail!("conv: {c}-channel input, weight {co}x{ci}x{kh}x{kw} (odd square kernels only)");
+    if ci != c || kh != kw || kh % 2 == 0 || dilation == 0 {
+        candle_core::bail!(
+            "conv: {c}-channel input, weight {co}x{ci}x{kh}x{kw}, dilation {dilation} (odd square kernels, \
+             dilation >= 1)"
+        );
     }
-    let p = kh / 2;
+    let d = dilation;
+    let p = d * (kh / 2);
     let wp = w + 2 * p;
     // [B, H, W, C] -> [B, H + 2p, W + 2p, C] -> [B, (H + 2p) Wp + 2p, C] (p extra zeros at either end, for
     // the first and last taps of the border columns).
@@ -72,7 +80,7 @@ pub fn conv2d_same_channels_last(x: &Tensor, weight: &Tensor) -> candle_core::Re
     let mut taps = Vec::with_capacity(kh * kw);
     for dy in 0..kh {
         for dx in 0..kw {
-            taps.push(flat.narrow(1, dy * wp + dx, n)?);
+            taps.push(flat.narrow(1, d * (dy * wp + dx), n)?);
         }
     }
     // [B, H Wp, k^2 C] with index (dy k + dx) C + c; the weight flattened in the same order.
@@ -130,19 +138,19 @@ mod tests {
     #[test]
     fn channels_last_matches_candle_conv2d_and_its_gradients() {
         let dev = Device::Cpu;
-        for (k, h, w) in [(3, 5, 7), (1, 3, 4), (7, 9, 8)] {
+        for (k, d, h, w) in [(3, 1, 5, 7), (1, 1, 3, 4), (7, 1, 9, 8), (3, 2, 6, 7), (3, 4, 5, 11)] {
             let x = candle_core::Var::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap();
             let weight = candle_core::Var::randn(0f32, 1.0, (4, 3, k, k), &dev).unwrap();
             let target = Tensor::randn(0f32, 1.0, (2, 4, h, w), &dev).unwrap();
             let loss = |y: &Tensor| (y - &target).unwrap().sqr().unwrap().sum_all().unwrap();
-            let reference = x.conv2d(&weight, k / 2, 1, 1, 1).unwrap();
+            let reference = x.conv2d(&weight, d * (k / 2), 1, d, 1).unwrap();
             let nhwc = x.permute((0, 2, 3, 1)).unwrap();
-            let got = conv2d_same_channels_last(&nhwc, &weight).unwrap().permute((0, 3, 1, 2)).unwrap();
-            assert_eq!(got.dims(), reference.dims(), "k {k}");
-            assert!(max_diff(&got, &reference) < 1e-4, "k {k}");
+            let got = conv2d_same_channels_last(&nhwc, &weight, d).unwrap().permute((0, 3, 1, 2)).unwrap();
+            assert_eq!(got.dims(), reference.dims(), "k {k} d {d}");
+            assert!(max_diff(&got, &reference) < 1e-4, "k {k} d {d}");
             let (ours, theirs) = (loss(&got).backward().unwrap(), loss(&reference).backward().unwrap());
             for v in [x.as_tensor(), weight.as_tensor()] {
-                assert!(max_diff(ours.get(v).unwrap(), theirs.get(v).unwrap()) < 1e-3, "k {k}");
+                assert!(max_diff(ours.get(v).unwrap(), theirs.get(v).unwrap()) < 1e-3, "k {k} d {d}");
             }
         }
     }
@@ -155,6 +163,8 @@ mod tests {
         assert!(conv2d_im2col(&x, &Tensor::zeros((1, 2, 5, 5), DType::F32, &dev).unwrap(), 1).is_err());
         assert!(conv2d_im2col(&x, &Tensor::zeros((1, 2, 3, 3), DType::F32, &dev).unwrap(), 0).is_err());
         let even = Tensor::zeros((1, 4, 2, 2), DType::F32, &dev).unwrap();
-        assert!(conv2d_same_channels_last(&x, &even).is_err());
+        assert!(conv2d_same_channels_last(&x, &even, 1).is_err());
+        let odd = Tensor::zeros((1, 2, 3, 3), DType::F32, &dev).unwrap();
+        assert!(conv2d_same_channels_last(&x.permute((0, 2, 3, 1)).unwrap(), &odd, 0).is_err());
     }
 }

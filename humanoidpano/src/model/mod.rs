@@ -51,7 +51,9 @@ pub struct ModelConfig {
 
 impl ModelConfig {
     /// Trains on 2 CPU cores: 256 x 128 panorama + depth, small CNN, 32-d queries, 2 layers, 100 x 100 BEV,
-    /// and a decoder of 3x3 convolutions only (360BEV's 7x7 first kernel cost 5x the rest of the forward).
+    /// and a decoder of 3x3 convolutions only (360BEV's 7x7 first kernel cost 5x the rest of the forward),
+    /// dilated 1, 2, 4, 8 so that its 31-cell (3.1 m) receptive field spans the gaps between the cells that
+    /// a sparse LiDAR scan observes.
     pub fn tiny() -> Self {
         let embed = 32;
         Self {
@@ -69,7 +71,7 @@ impl ModelConfig {
                 ffn_dropout: 0.1,
                 attention: AttentionConfig { embed_dims: embed, ..Default::default() },
             },
-            decoder: DecoderConfig { channels: [32, 32, 32], first_kernel: 3 },
+            decoder: DecoderConfig { channels: [32, 32, 32], first_kernel: 3, dilations: [1, 2, 4, 8] },
         }
     }
 
@@ -160,6 +162,9 @@ impl ModelConfig {
         }
         if !(self.grid.resolution_m > 0.0 && self.grid.resolution_m.is_finite()) {
             candle_core::bail!("config: BEV resolution {} must be positive", self.grid.resolution_m);
+        }
+        if self.decoder.dilations.iter().any(|&d| d == 0 || d > 64) {
+            candle_core::bail!("config: decoder dilations {:?} outside 1..=64", self.decoder.dilations);
         }
         if self.n_classes == 0 || self.n_classes > 256 {
             candle_core::bail!("config: {} classes outside 1..=256", self.n_classes);

@@ -57,14 +57,63 @@ pub fn masked_cross_entropy(logits: &Tensor, target: &Tensor, mask: &Tensor) -> 
     total / (count.max(1.0) as f64)
 }
 
-/// Mean loss of `model` on `examples` (train mode affects dropout and batch norm).
-pub fn batch_loss(model: &HumanoidPano, examples: &[Example], train: bool) -> candle_core::Result<Tensor> {
+/// Class-weighted [`masked_cross_entropy`], as PyTorch's `cross_entropy(weight=w)` with soft targets:
+/// `sum_cells mask * sum_L w_L t_L (-log p_L) / sum_cells mask * sum_L w_L t_L`. With every weight 1 it is
+/// the unweighted loss. `class_weights` has one entry per class (the logits' dimension 1).
+pub fn weighted_masked_cross_entropy(
+    logits: &Tensor,
+    target: &Tensor,
+    mask: &Tensor,
+    class_weights: &[f32],
+) -> candle_core::Result<Tensor> {
+    let n_classes = logits.dim(1)?;
+    if class_weights.len() != n_classes {
+        candle_core::bail!("class weights: {} for {n_classes} classes", class_weights.len());
+    }
+    let w = Tensor::from_slice(class_weights, (1, n_classes, 1, 1), logits.device())?;
+    let weighted = target.broadcast_mul(&w)?; // [B, L, R, C]
+    let logp = candle_nn::ops::log_softmax(logits, 1)?;
+    let per_cell = (&weighted * logp)?.sum(1)?.neg()?; // [B, R, C]
+    let total = (per_cell * mask)?.sum_all()?;
+    let norm = (weighted.sum(1)? * mask)?.sum_all()?.to_scalar::<f32>()?;
+    total / (norm.max(1e-6) as f64)
+}
+
+/// Per-class weights for an imbalanced label histogram (`counts[L]` = labelled cells of class L):
+/// `(median / count_L)^power` with the median over the classes that occur, clipped to
+/// `[1 / max_weight, max_weight]`; classes that never occur get 1 (they have no targets). `power` 0 gives
+/// all ones, 1 is SegNet's median-frequency balancing, 0.5 a milder version.
+pub fn balanced_class_weights(counts: &[u64], power: f64, max_weight: f32) -> Vec<f32> {
+    let mut present: Vec<u64> = counts.iter().copied().filter(|&c| c > 0).collect();
+    if present.is_empty() {
+        return vec![1.0; counts.len()];
+    }
+    present.sort_unstable();
+    let median = present[present.len() / 2] as f64;
+    let max = max_weight.max(1.0) as f64;
+    counts
+        .iter()
+        .map(|&c| if c == 0 { 1.0 } else { (median / c as f64).powf(power).clamp(1.0 / max, max) as f32 })
+        .collect()
+}
+
+/// Mean loss of `model` on `examples` (train mode affects dropout and batch norm), class-weighted when
+/// `class_weights` is given.
+pub fn batch_loss(
+    model: &HumanoidPano,
+    examples: &[Example],
+    train: bool,
+    class_weights: Option<&[f32]>,
+) -> candle_core::Result<Tensor> {
     let images = Tensor::stack(&examples.iter().map(|e| e.image.clone()).collect::<Vec<_>>(), 0)?;
     let queries: Vec<QuerySet> = examples.iter().map(|e| e.queries.clone()).collect();
     let out = model.forward(&images, &queries, train)?;
     let target = Tensor::stack(&examples.iter().map(|e| e.target.clone()).collect::<Vec<_>>(), 0)?;
     let mask = Tensor::stack(&examples.iter().map(|e| e.mask.clone()).collect::<Vec<_>>(), 0)?;
-    masked_cross_entropy(&out.logits, &target, &mask)
+    match class_weights {
+        Some(w) => weighted_masked_cross_entropy(&out.logits, &target, &mask, w),
+        None => masked_cross_entropy(&out.logits, &target, &mask),
+    }
 }
 
 /// AdamW hyper-parameters (360BEV: lr 6e-5, weight decay 0.01, eps 1e-8; the tiny model uses a larger lr).
@@ -87,6 +136,8 @@ pub struct Trainer {
     pub model: HumanoidPano,
     optimizer: AdamW,
     pub step: u64,
+    /// Per-class loss weights (None: plain cross-entropy).
+    pub class_weights: Option<Vec<f32>>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -112,7 +163,7 @@ impl Trainer {
                 ..Default::default()
             },
         )?;
-        Ok(Self { varmap, model, optimizer, step: 0 })
+        Ok(Self { varmap, model, optimizer, step: 0, class_weights: None })
     }
 
     pub fn set_learning_rate(&mut self, lr: f64) {
@@ -121,7 +172,7 @@ impl Trainer {
 
     /// One AdamW step on `examples`; returns the loss before the step.
     pub fn train_step(&mut self, examples: &[Example]) -> candle_core::Result<f32> {
-        let loss = batch_loss(&self.model, examples, true)?;
+        let loss = batch_loss(&self.model, examples, true, self.class_weights.as_deref())?;
         self.optimizer.backward_step(&loss)?;
         self.step += 1;
         loss.to_scalar::<f32>()
