@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
-use humanoidpano::Isometry3;
 use humanoidpano::classes::{CLASSES, NUM_CLASSES};
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use humanoidpano::model::candle_core::{Device, Tensor};
@@ -15,7 +14,7 @@ use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rot
 use recording::frames::load_frame;
 
 use crate::progress;
-use crate::train::{frame_inputs, frame_labels, open};
+use crate::train::{frame_inputs, frame_labels, frame_pano_from_bev, open};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -145,8 +144,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 pano = rotate_f32(&pano, r);
                 depth = rotate_depth(&depth, r, DepthResampling::Splat);
             }
+            // The noise is an unknown camera rotation: the model keeps the recorded gravity.
+            let pano_from_bev = frame_pano_from_bev(&frame, &tf);
             let PreparedFrame { image, queries } =
-                prepare_frame(&cfg, &pano, &depth, &Isometry3::IDENTITY, &device)?;
+                prepare_frame(&cfg, &pano, &depth, &pano_from_bev, &device)?;
             let out =
                 model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
             let (pred, _) = predict(&out.logits)?;

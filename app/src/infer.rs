@@ -5,7 +5,6 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
-use humanoidpano::Isometry3;
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{PreparedFrame, prepare_frame};
 use humanoidpano::model::trace::{TraceSelection, build_trace};
@@ -16,7 +15,7 @@ use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
 use recording::writer::{WriterOptions, copy_and_add};
 
 use crate::progress;
-use crate::train::{frame_inputs, open};
+use crate::train::{frame_inputs, frame_pano_from_bev, open};
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -52,19 +51,21 @@ pub fn run(args: InferArgs) -> Result<()> {
         bar.inc(1);
         let frame = load_frame(&rec, &index, i, &tf).with_context(|| format!("frame {i}"))?;
         let (pano, depth) = frame_inputs(&frame, &cfg)?;
-        let PreparedFrame { image, queries } =
-            prepare_frame(&cfg, &pano, &depth, &Isometry3::IDENTITY, &device)?;
+        let pano_from_bev = frame_pano_from_bev(&frame, &tf);
+        let PreparedFrame { image, queries } = prepare_frame(&cfg, &pano, &depth, &pano_from_bev, &device)?;
         let out = model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
         let (labels, conf) = predict(&out.logits)?;
         let mut heights = vec![f32::NAN; cfg.grid.cell_count()];
         for (&c, p) in queries.cells.iter().zip(&queries.points_bev_m) {
             heights[c as usize] = p[2];
         }
-        let header = Header { stamp_ns: frame.pano_stamp_ns, frame_id: String::new() };
+        // The grid lies in `bev`; its pose is given in the camera's frame (the tilt it was levelled by).
+        let pano_frame = if frame.pano_frame_id.is_empty() { "pano" } else { &frame.pano_frame_id };
+        let header = Header { stamp_ns: frame.pano_stamp_ns, frame_id: pano_frame.to_string() };
         let map = BevMap {
             header: header.clone(),
             map_frame_id: "bev".into(),
-            parent_from_bev: None,
+            parent_from_bev: Some(pano_from_bev),
             rows: cfg.grid.rows as u32,
             cols: cfg.grid.cols as u32,
             resolution_m: cfg.grid.resolution_m,

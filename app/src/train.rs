@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, Result, bail};
 use humanoidpano::Isometry3;
 use humanoidpano::augment::{AugmentConfig, AugmentParams, TrainingSample, augment};
-use humanoidpano::bev::BevLabels;
+use humanoidpano::bev::{BevLabels, bev_from_pano};
 use humanoidpano::equirect::Equirect;
 use humanoidpano::image::{DepthImage, RgbImage};
 use humanoidpano::model::candle_core::{Device, Tensor};
@@ -118,6 +118,20 @@ pub(crate) fn frame_inputs(
     Ok((pano, depth))
 }
 
+/// `pano_from_bev` of a frame: the camera's tilt against the recorded gravity reference (`map`, else
+/// `odom`, in the tf tree at the panorama stamp); identity when the recording has none (`conventions.md`).
+pub(crate) fn frame_pano_from_bev(frame: &Frame, tf: &recording::tf::TfBuffer) -> Isometry3 {
+    let pano = if frame.pano_frame_id.is_empty() { "pano" } else { &frame.pano_frame_id };
+    pano_from_bev_at(tf, pano, frame.pano_stamp_ns)
+}
+
+fn pano_from_bev_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> Isometry3 {
+    ["map", "odom"]
+        .iter()
+        .find_map(|world| tf.lookup(world, pano_frame, stamp_ns).ok())
+        .map_or(Isometry3::IDENTITY, |world_from_pano| bev_from_pano(&world_from_pano).inverse())
+}
+
 /// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
 pub(crate) fn frame_labels(map: &BevMap, cfg: &ModelConfig) -> Result<BevLabels> {
     let source = GridSpec {
@@ -154,7 +168,8 @@ pub(crate) fn load_samples(
             bar.inc(1);
             let Some(map) = &frame.bev_gt else { continue };
             let (pano, depth) = frame_inputs(&frame, cfg)?;
-            samples.push(TrainingSample { pano, depth, bev: frame_labels(map, cfg)? });
+            let pano_from_bev = frame_pano_from_bev(&frame, &tf);
+            samples.push(TrainingSample { pano, depth, bev: frame_labels(map, cfg)?, pano_from_bev });
         }
         bar.finish_and_clear();
     }
@@ -177,7 +192,7 @@ fn example(
     device: &Device,
 ) -> Result<Example> {
     let PreparedFrame { image, queries } =
-        prepare_frame(cfg, &sample.pano, &sample.depth, &Isometry3::IDENTITY, device)?;
+        prepare_frame(cfg, &sample.pano, &sample.depth, &sample.pano_from_bev, device)?;
     let (r, c, l) = (cfg.grid.rows, cfg.grid.cols, cfg.n_classes);
     let target = Tensor::from_slice(&sample.target.probs, (r * c, l), device)?.t()?.reshape((l, r, c))?;
     let mask: Vec<f32> = sample.target.weight.iter().map(|&w| if w > 0.0 { 1.0 } else { 0.0 }).collect();
@@ -303,4 +318,37 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     eprintln!("wrote {}", args.out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::{DQuat, DVec3};
+    use recording::msgs::TransformStamped;
+    use recording::tf::TfBuffer;
+
+    use super::*;
+
+    #[test]
+    fn the_tilt_comes_from_odom_and_is_identity_without_it() {
+        let mut tf = TfBuffer::new();
+        // A torso pitched 3 deg and yawed 40 deg in odom; the camera 0.3 m above it, rolled 2 deg.
+        let torso = Isometry3::from_yaw_pitch_roll(0.7, 3f64.to_radians(), 0.0, DVec3::new(1.0, 2.0, 0.9));
+        let mount = Isometry3::from_yaw_pitch_roll(0.0, 0.0, 2f64.to_radians(), DVec3::new(0.0, 0.0, 0.3));
+        let stamped = |parent: &str, child: &str, t: &Isometry3| {
+            TransformStamped::new(0, parent, child, t.translation, t.rotation)
+        };
+        tf.insert(&stamped("base_link", "pano", &mount), true);
+        assert_eq!(pano_from_bev_at(&tf, "pano", 0), Isometry3::IDENTITY, "no gravity reference");
+        tf.insert(&stamped("odom", "base_link", &torso), true);
+        let pano_from_bev = pano_from_bev_at(&tf, "pano", 0);
+        // bev's z is gravity's up: in odom it is +z, whatever the tilt.
+        let odom_from_pano = torso * mount;
+        let up = odom_from_pano.transform_vector(pano_from_bev.transform_vector(DVec3::Z));
+        assert!((up - DVec3::Z).length() < 1e-12, "{up}");
+        // bev keeps the camera's yaw and origin.
+        let forward = odom_from_pano.transform_vector(pano_from_bev.transform_vector(DVec3::X));
+        assert!((forward.y.atan2(forward.x) - 0.7).abs() < 1e-9);
+        assert!(pano_from_bev.translation.length() < 1e-12);
+        assert!(pano_from_bev.rotation.angle_between(DQuat::IDENTITY) > 1f64.to_radians());
+    }
 }

@@ -7,13 +7,14 @@
 
 use std::f64::consts::TAU;
 
-use glam::DVec3;
+use glam::{DMat3, DQuat, DVec3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::bev::{BevGrid, BevLabels};
 use crate::equirect::{Equirect, wrap_f64};
 use crate::error::{Error, Result, checked_area};
+use crate::geometry::Isometry3;
 use crate::image::{DepthImage, ImageF32, RgbImage};
 
 /// A flip followed by a yaw rotation, applied consistently to every representation.
@@ -56,6 +57,18 @@ impl JointTransform {
         let p = if self.flip { DVec3::new(p.x, -p.y, p.z) } else { p };
         let (s, c) = self.yaw_rad.sin_cos();
         DVec3::new(c * p.x - s * p.y, s * p.x + c * p.y, p.z)
+    }
+
+    /// `pano_from_bev` after the transform: T is applied in both frames, so the transformed sample's
+    /// `pano'_from_bev' = T pano_from_bev T^-1` (a rotation again, also under the flip's mirror).
+    pub fn apply_to_pano_from_bev(&self, pano_from_bev: &Isometry3) -> Isometry3 {
+        let t = DMat3::from_cols(
+            self.apply_to_point(DVec3::X),
+            self.apply_to_point(DVec3::Y),
+            self.apply_to_point(DVec3::Z),
+        );
+        let r = t * pano_from_bev.rotation_matrix() * t.inverse();
+        Isometry3::new(DQuat::from_mat3(&r).normalize(), self.apply_to_point(pano_from_bev.translation))
     }
 
     /// Inverse of [`Self::apply_to_point`].
@@ -255,6 +268,8 @@ pub struct TrainingSample {
     pub pano: ImageF32,
     pub depth: DepthImage,
     pub bev: BevLabels,
+    /// The camera's tilt against gravity (`pano_from_bev`, a rotation; identity when unknown).
+    pub pano_from_bev: Isometry3,
 }
 
 /// The random draws of one augmentation.
@@ -315,6 +330,8 @@ pub struct AugmentedSample {
     pub pano: ImageF32,
     pub depth: DepthImage,
     pub target: SoftBevTarget,
+    /// `pano_from_bev` of the transformed sample (of the depth's sample when mixing).
+    pub pano_from_bev: Isometry3,
     pub params: AugmentParams,
 }
 
@@ -332,8 +349,15 @@ pub fn augment(
     let pano_a = t.apply_to_f32(&a.pano);
     let depth_a = t.apply_to_depth(&a.depth);
     let target_a = SoftBevTarget::one_hot(&t.apply_to_bev(&a.bev), num_classes)?;
+    let gravity_a = t.apply_to_pano_from_bev(&a.pano_from_bev);
     let Some(lambda) = params.mix_lambda else {
-        return Ok(AugmentedSample { pano: pano_a, depth: depth_a, target: target_a, params: *params });
+        return Ok(AugmentedSample {
+            pano: pano_a,
+            depth: depth_a,
+            target: target_a,
+            pano_from_bev: gravity_a,
+            params: *params,
+        });
     };
     check_lambda(lambda)?;
     let b = b.ok_or(Error::InvalidParameter {
@@ -351,9 +375,13 @@ pub fn augment(
     for (x, &y) in pano.data.iter_mut().zip(&pano_b.data) {
         *x = lambda * *x + (1.0 - lambda) * y;
     }
-    let depth = if lambda >= 0.5 { depth_a } else { t.apply_to_depth(&b.depth) };
+    let (depth, pano_from_bev) = if lambda >= 0.5 {
+        (depth_a, gravity_a)
+    } else {
+        (t.apply_to_depth(&b.depth), t.apply_to_pano_from_bev(&b.pano_from_bev))
+    };
     let target = target_a.mix(&target_b, lambda)?;
-    Ok(AugmentedSample { pano, depth, target, params: *params })
+    Ok(AugmentedSample { pano, depth, target, pano_from_bev, params: *params })
 }
 
 fn check_sample(s: &TrainingSample) -> Result<()> {
@@ -404,6 +432,26 @@ mod tests {
     }
 
     #[test]
+    fn the_camera_tilt_follows_the_transform_in_both_frames() {
+        // A camera tilted 3 deg in roll and 2 in pitch: a bev point X is seen at R X in pano. After the
+        // transform T (applied in both frames) the same scene point is T X in bev and T R X in pano.
+        let tilt = Isometry3::from_yaw_pitch_roll(0.0, 2f64.to_radians(), 3f64.to_radians(), DVec3::ZERO);
+        for (flip, yaw) in [(false, 0.0), (true, 0.0), (false, 0.7), (true, -2.1)] {
+            let t = JointTransform { flip, yaw_rad: yaw };
+            let moved = t.apply_to_pano_from_bev(&tilt);
+            assert!((moved.rotation.length() - 1.0).abs() < 1e-12);
+            for x in [DVec3::new(1.0, 2.0, -0.5), DVec3::new(-3.0, 0.5, 1.0)] {
+                let want = t.apply_to_point(tilt.transform_point(x));
+                let got = moved.transform_point(t.apply_to_point(x));
+                assert!((want - got).length() < 1e-12, "flip {flip} yaw {yaw}: {want} vs {got}");
+            }
+        }
+        // No tilt stays no tilt.
+        let id = JointTransform { flip: true, yaw_rad: 1.0 }.apply_to_pano_from_bev(&Isometry3::IDENTITY);
+        assert!(id.rotation.angle_between(DQuat::IDENTITY) < 1e-12);
+    }
+
+    #[test]
     fn bev_flip_mirrors_columns_and_yaw_rotates_about_the_origin() {
         let grid = BevGrid::new(4, 4, 1.0).unwrap();
         let labels: Vec<u8> = (0..16).collect();
@@ -427,6 +475,7 @@ mod tests {
             pano: ImageF32::from_raw(4, 2, 1, vec![value; 8]).unwrap(),
             depth: DepthImage::from_raw(4, 2, vec![value; 8]).unwrap(),
             bev: BevLabels::new(grid, vec![label; 2], observed).unwrap(),
+            pano_from_bev: Isometry3::from_yaw_pitch_roll(0.0, value as f64 * 1e-3, 0.0, DVec3::ZERO),
         };
         let a = sample(1, 10.0, vec![true, true]);
         let b = sample(2, 20.0, vec![true, false]);
@@ -434,6 +483,13 @@ mod tests {
         let out = augment(&a, Some(&b), &params, 3).unwrap();
         assert!(out.pano.data.iter().all(|&x| (x - 12.5).abs() < 1e-5));
         assert_eq!(out.depth, a.depth);
+        // The depth's sample gives the tilt.
+        let tilt_of = |o: &AugmentedSample, s: &TrainingSample| {
+            o.pano_from_bev.rotation.angle_between(s.pano_from_bev.rotation)
+        };
+        assert!(tilt_of(&out, &a) < 1e-9);
+        let under = AugmentParams { mix_lambda: Some(0.25), ..params };
+        assert!(tilt_of(&augment(&a, Some(&b), &under, 3).unwrap(), &b) < 1e-9);
         assert_eq!(out.target.cell(0, 0), Some(&[0.0, 0.75, 0.25][..]));
         assert_eq!(out.target.weight, vec![1.0, 0.75]);
         assert_eq!(out.target.cell(0, 1), Some(&[0.0, 1.0, 0.0][..]));

@@ -221,6 +221,15 @@ pub fn spherical_references(
         .collect()
 }
 
+/// `bev_from_pano` for a camera at `world_from_pano` (`world` = a gravity-aligned frame such as `odom`
+/// or `map`): the `bev` frame keeps the camera's position and yaw and drops its roll and pitch
+/// (`conventions.md`). Its translation is zero.
+pub fn bev_from_pano(world_from_pano: &Isometry3) -> Isometry3 {
+    let (yaw, _, _) = world_from_pano.yaw_pitch_roll();
+    let world_from_bev = Isometry3::from_yaw_pitch_roll(yaw, 0.0, 0.0, world_from_pano.translation);
+    world_from_bev.inverse() * *world_from_pano
+}
+
 /// Semantic labels on a BEV grid with their observed mask (ground truth or a prediction).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BevLabels {

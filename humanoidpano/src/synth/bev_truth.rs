@@ -52,13 +52,7 @@ impl BevTruth {
     }
 }
 
-/// `bev_from_pano` for a camera at `odom_from_pano`: the `bev` frame keeps the camera's position and yaw
-/// and drops its roll and pitch.
-pub fn bev_from_pano(odom_from_pano: &Isometry3) -> Isometry3 {
-    let (yaw, _, _) = odom_from_pano.yaw_pitch_roll();
-    let odom_from_bev = Isometry3::from_yaw_pitch_roll(yaw, 0.0, 0.0, odom_from_pano.translation);
-    odom_from_bev.inverse() * *odom_from_pano
-}
+pub use crate::bev::bev_from_pano;
 
 /// The ground truth seen from the `bev` origin at `odom_from_bev` (a yaw and a translation; the origin is
 /// the camera centre).
