@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Trains and evaluates the tiny HumanoidPano model on synthetic scenes, as docs/model.md documents:
-#   1. `hpano synth` training scenes (seeds 10..21) and held-out scenes (seeds 100..103; the sample walks
-#      are seed 2, so neither set contains them), into target/tiny/ (reused when present);
+#   1. `hpano synth` training scenes (seeds 10..99, 3 s each, every 10th frame) and held-out scenes
+#      (seeds 100..131, every 5th frame; the sample walks are seed 2, so neither set contains them), into
+#      target/tiny/ (reused when present; about 2 s a scene);
 #   2. `hpano train` of the four rows of the paper's Table 4 (base = no SDA, no SGC; +SDA; +SGC; +AUG);
 #   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3).
 # Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder.
 # Usage: scripts/train_tiny.sh [data|train ROW|eval ROW|baseline|noise ROW|all]
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row.
-# Runs at nice 19; a row takes about 15 min on 2 shared cores. Not part of CI.
+# Runs at nice 19; a row of 6 epochs takes about 17 min on 2 idle cores. Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=target/tiny
@@ -16,17 +17,20 @@ hpano=target/release/hpano
 [ -x "$hpano" ] || cargo build --release -q -p hpano
 run() { nice -n 19 "$hpano" "$@"; }
 
-train_seeds=(10 11 12 13 14 15 16 17 18 19 20 21)
-heldout_seeds=(100 101 102 103)
+# Many short scenes rather than a few long ones: frames of one walk are nearly alike, scenes differ.
+train_seeds=($(seq 10 99))
+heldout_seeds=($(seq 100 131))
 epochs="${EPOCHS:-6}"
+train_stride=10
+heldout_stride=5
 
-# Short walks with small panoramas (the tiny model sees 256 x 128) and the tiny model's BEV grid. Even
+# 3 s walks with small panoramas (the tiny model sees 256 x 128) and the tiny model's BEV grid. Even
 # seeds get the thin LiDAR of the sample walks (2 000 points per scan), odd seeds 10 000 points per scan.
 synth() {
   local seed=$1 out=$2 rate=20000
   [ $((seed % 2)) -eq 1 ] && rate=100000
-  [ -e "$out" ] || run synth --out "$out" --seed "$seed" --seconds 6 --pano-width 512 \
-    --bev-cells 100 --bev-res 0.1 --lidar-rate "$rate"
+  [ -e "$out" ] || run synth --out "$out" --seed "$seed" --seconds 3 --pano-width 512 \
+    --bev-cells 100 --bev-res 0.1 --lidar-rate "$rate" >/dev/null
 }
 
 train_files() { for s in "${train_seeds[@]}"; do echo "$work/train_$s.mcap"; done; }
@@ -51,28 +55,28 @@ train() {
   local row=$1
   # shellcheck disable=SC2046
   run train --config tiny --data $(train_files) --out "$work/tiny_$row.safetensors" --epochs "$epochs" \
-    --frame-stride 3 --seed 1 --class-balance 0.5 $(row_flags "$row")
+    --frame-stride "$train_stride" --seed 1 --class-balance 0.5 $(row_flags "$row")
 }
 
 evaluate() {
   local row=$1
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3 \
+  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
     --json >"$work/eval_$row.json"
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3
+  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride"
 }
 
 baseline() {
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --baseline --frame-stride 3
+  run eval $(heldout_files) --baseline --frame-stride "$heldout_stride"
 }
 
 noise() {
   local row=$1
   for n in 5,0 0,5 5,5; do
     # shellcheck disable=SC2046
-    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride 3 --noise "$n"
+    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" --noise "$n"
   done
 }
 

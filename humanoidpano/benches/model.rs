@@ -99,6 +99,19 @@ fn tiny_forward(c: &mut Criterion) {
     group.bench_function("tiny_stage_decoder", |b| {
         b.iter_custom(|n| cpu_time_of(n, || drop(model.decoder.forward(&memory, false).unwrap())))
     });
+    // The peer: 360BEV's undilated decoder of the same widths (the tiny preset before its dilations).
+    let mut plain = cfg.decoder.clone();
+    plain.dilations = [1; 4];
+    let plain_decoder = humanoidpano::model::decoder::Decoder::new(
+        &plain,
+        cfg.embed_dims,
+        cfg.n_classes,
+        VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev),
+    )
+    .unwrap();
+    group.bench_function("tiny_stage_decoder_undilated", |b| {
+        b.iter_custom(|n| cpu_time_of(n, || drop(plain_decoder.forward(&memory, false).unwrap())))
+    });
     group.finish();
 }
 
