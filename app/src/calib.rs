@@ -105,8 +105,7 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         .iter()
         .find_map(|&i| load_frame(&rec, &index, i, &tf).ok().filter(|f| f.scan.is_some()))
         .context("no frame with a LiDAR scan")?;
-    let pano_frame =
-        if first.pano_frame_id.is_empty() { "pano".to_owned() } else { first.pano_frame_id.clone() };
+    let pano_frame = first.pano_frame().to_owned();
     let lidar_frame = first.scan.as_ref().map(|s| s.frame_id.clone()).unwrap_or_else(|| "livox_frame".into());
     let recorded = first.pano_from_lidar;
     let init = match &args.init {

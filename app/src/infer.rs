@@ -60,8 +60,7 @@ pub fn run(args: InferArgs) -> Result<()> {
             heights[c as usize] = p[2];
         }
         // The grid lies in `bev`; its pose is given in the camera's frame (the tilt it was levelled by).
-        let pano_frame = if frame.pano_frame_id.is_empty() { "pano" } else { &frame.pano_frame_id };
-        let header = Header { stamp_ns: frame.pano_stamp_ns, frame_id: pano_frame.to_string() };
+        let header = Header { stamp_ns: frame.pano_stamp_ns, frame_id: frame.pano_frame().to_string() };
         let map = BevMap {
             header: header.clone(),
             map_frame_id: "bev".into(),

@@ -121,8 +121,7 @@ pub(crate) fn frame_inputs(
 /// `pano_from_bev` of a frame: the camera's tilt against the recorded gravity reference (`map`, else
 /// `odom`, in the tf tree at the panorama stamp); identity when the recording has none (`conventions.md`).
 pub(crate) fn frame_pano_from_bev(frame: &Frame, tf: &recording::tf::TfBuffer) -> Isometry3 {
-    let pano = if frame.pano_frame_id.is_empty() { "pano" } else { &frame.pano_frame_id };
-    pano_from_bev_at(tf, pano, frame.pano_stamp_ns)
+    pano_from_bev_at(tf, frame.pano_frame(), frame.pano_stamp_ns)
 }
 
 fn pano_from_bev_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> Isometry3 {

@@ -54,7 +54,7 @@ pub fn load_calib_frames(
             what: format!("panorama of frame {i}"),
             value: e.to_string(),
         })?;
-        let pano_frame = if frame.pano_frame_id.is_empty() { "pano" } else { frame.pano_frame_id.as_str() };
+        let pano_frame = frame.pano_frame();
         let reference_ns = frame.pano_stamp_ns;
         let points = if tf.lookup(odom_frame, pano_frame, reference_ns).is_ok() {
             let odom_from_lidar = |ns: u64| match tf.lookup(odom_frame, pano_frame, ns) {

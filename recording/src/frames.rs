@@ -260,6 +260,13 @@ pub struct Frame {
     pub warnings: Vec<String>,
 }
 
+impl Frame {
+    /// The panorama's tf frame: its header's `frame_id`, or `pano` when the header leaves it empty.
+    pub fn pano_frame(&self) -> &str {
+        if self.pano_frame_id.is_empty() { "pano" } else { &self.pano_frame_id }
+    }
+}
+
 /// Loads and decodes frame `index`. The panorama must decode; the other parts degrade to warnings.
 pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: &TfBuffer) -> Result<Frame> {
     let entry = frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
@@ -308,8 +315,7 @@ pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: 
         match load_scan(recording, &paired.message) {
             Ok(scan) => {
                 frame.lidar_offset_ns = Some(offset(scan.stamp_ns));
-                let pano_frame = if frame.pano_frame_id.is_empty() { "pano" } else { &frame.pano_frame_id };
-                match tf.lookup(pano_frame, &scan.frame_id, frame.pano_stamp_ns) {
+                match tf.lookup(frame.pano_frame(), &scan.frame_id, frame.pano_stamp_ns) {
                     Ok(pano_from_lidar) => frame.pano_from_lidar = Some(pano_from_lidar),
                     Err(err) => frame.warnings.push(err.to_string()),
                 }

@@ -365,7 +365,7 @@ impl<'a> Exporter<'a> {
             TimeCell::from_timestamp_nanos_since_epoch(clamp_i64(frame.stamp_ns)),
         );
         s.set_time_sequence(path::TIMELINE_FRAME, frame.index as i64);
-        let pano_frame = if frame.pano_frame_id.is_empty() { "pano" } else { frame.pano_frame_id.as_str() };
+        let pano_frame = frame.pano_frame();
 
         match self.world_for(pano_frame, frame.pano_stamp_ns, tf) {
             World::Frame(world) => match tf.lookup(&world, pano_frame, frame.pano_stamp_ns) {
