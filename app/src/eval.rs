@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
+use humanoidpano::bev::BevLabels;
 use humanoidpano::classes::{CLASSES, NUM_CLASSES};
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use humanoidpano::model::candle_core::{Device, Tensor};
@@ -121,7 +122,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     }
     let rotation = args.noise.map(|(p, r)| sphere_rotation(p.to_radians(), r.to_radians(), 0.0));
     let mut cm = ConfusionMatrix::new(NUM_CLASSES)?;
-    let mut gts: Vec<(Vec<u8>, Vec<bool>)> = Vec::new();
+    let mut gts: Vec<BevLabels> = Vec::new();
     let mut frames = 0usize;
     let mut coverage = QueryCoverage::default();
     for path in &args.files {
@@ -136,7 +137,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             let gt = frame_labels(map, &cfg)?;
             frames += 1;
             let Some(model) = &model else {
-                gts.push((gt.labels, gt.observed));
+                gts.push(gt);
                 continue;
             };
             let (mut pano, mut depth) = frame_inputs(&frame, &cfg)?;
@@ -162,16 +163,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let method = if model.is_some() { cfg.name.clone() } else { "majority baseline".to_string() };
     if model.is_none() {
         let mut counts = [0u64; NUM_CLASSES];
-        for (labels, observed) in &gts {
-            for (&l, &o) in labels.iter().zip(observed) {
-                if o && (l as usize) < NUM_CLASSES {
-                    counts[l as usize] += 1;
-                }
-            }
+        for gt in &gts {
+            gt.add_class_counts(&mut counts);
         }
         let majority = (0..NUM_CLASSES).max_by_key(|&k| counts[k]).unwrap_or(0) as u8;
-        for (labels, observed) in &gts {
-            cm.add_slices(labels, &vec![majority; labels.len()], Some(observed))?;
+        for gt in &gts {
+            cm.add_slices(&gt.labels, &vec![majority; gt.labels.len()], Some(&gt.observed))?;
         }
     }
     let metrics = cm.metrics(MetricOptions { exclude_void: args.exclude_void });

@@ -73,11 +73,7 @@ pub struct TrainArgs {
 pub(crate) fn class_counts(samples: &[TrainingSample], n_classes: usize) -> Vec<u64> {
     let mut counts = vec![0u64; n_classes];
     for s in samples {
-        for (&l, &o) in s.bev.labels.iter().zip(&s.bev.observed) {
-            if o && (l as usize) < n_classes {
-                counts[l as usize] += 1;
-            }
-        }
+        s.bev.add_class_counts(&mut counts);
     }
     counts
 }

@@ -255,6 +255,15 @@ impl BevLabels {
     }
 
     /// Label at (row, col) if the cell exists and is observed.
+    /// Adds the observed cells of each class to `counts[class]` (classes beyond `counts` are skipped).
+    pub fn add_class_counts(&self, counts: &mut [u64]) {
+        for (&l, &o) in self.labels.iter().zip(&self.observed) {
+            if o && let Some(c) = counts.get_mut(l as usize) {
+                *c += 1;
+            }
+        }
+    }
+
     pub fn get(&self, row: u32, col: u32) -> Option<u8> {
         if row >= self.grid.rows || col >= self.grid.cols {
             return None;
@@ -328,5 +337,11 @@ mod tests {
         assert_eq!(l.get(0, 1), None);
         assert_eq!(l.get(1, 2), Some(6));
         assert_eq!(l.get(2, 0), None);
+        // Observed cells only; class 6 lies beyond a 6-entry histogram and is skipped.
+        let mut counts = [0u64; 6];
+        l.add_class_counts(&mut counts);
+        assert_eq!(counts, [0, 1, 0, 1, 1, 1]);
+        l.add_class_counts(&mut counts);
+        assert_eq!(counts, [0, 2, 0, 2, 2, 2]);
     }
 }
