@@ -158,7 +158,8 @@ fn tiny_test_config() -> ModelConfig {
     cfg
 }
 
-/// Observed queries: a ring of floor points around the camera and some wall tops.
+/// Observed queries: a ring of floor points around the camera and some wall tops; with the tiny preset's
+/// ground queries, the other cells at the floor 1.2 m down.
 fn test_queries(cfg: &ModelConfig) -> BevQueries {
     let mut pts = Vec::new();
     for k in 0..200 {
@@ -167,7 +168,7 @@ fn test_queries(cfg: &ModelConfig) -> BevQueries {
         let z = if k % 5 == 0 { 0.5 } else { -1.2 };
         pts.push(glam::Vec3::new(r * a.cos(), r * a.sin(), z));
     }
-    BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY).unwrap()
+    BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY, cfg.ground_queries.then_some(-1.2)).unwrap()
 }
 
 fn independent_bilinear(
@@ -349,7 +350,11 @@ fn pd_attention_layer_matches_the_pytorch_reference() -> Result<()> {
         let layer = BevFormerLayer::new(&cfg, vb.pp("encoder").pp("layers").pp(0))?;
         let value = layer.attention.deformable_attention.project_value(&feature)?;
         let (attn, it) = layer.attention.forward(&query, &value, &cells, &spherical, (fh, fw), false)?;
-        let qs = [QuerySet { cells: cells.clone(), spherical: spherical.clone() }];
+        let qs = [QuerySet {
+            cells: cells.clone(),
+            spherical: spherical.clone(),
+            ground_cells: Tensor::zeros(0, DType::U32, &DEV)?,
+        }];
         let (layer_out, _) = layer.forward(&query.unsqueeze(0)?, &value, &qs, (fh, fw), false)?;
         let checks = [
             ("spherical_offsets", it.spherical_offsets.clone()),
@@ -365,6 +370,61 @@ fn pd_attention_layer_matches_the_pytorch_reference() -> Result<()> {
             assert_eq!(got.dims(), want.dims(), "{mode} {name}");
             let diff = (got - want)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
             assert!(diff < 1e-4, "{mode} {name}: max |rust - torch| = {diff}");
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn ground_queries_start_from_the_learned_embedding() -> Result<()> {
+    let cfg = tiny_test_config();
+    assert!(cfg.ground_queries);
+    let trainer = Trainer::new(&cfg, TrainerParams::default())?;
+    // The offsets layer starts at zero weights (Deformable DETR's init): give it some, so that its output
+    // depends on the query.
+    let key = "encoder.layers.0.attentions.0.deformable_attention.sampling_offsets.weight";
+    let var = trainer.varmap.data().lock().unwrap().get(key).cloned().context("offsets weight")?;
+    var.set(&Tensor::randn(0f32, 0.5, var.dims(), &DEV)?)?;
+    let model = &trainer.model;
+    let queries = test_queries(&cfg);
+    // Every cell is a query; some are measured, the rest ground queries.
+    assert_eq!(queries.len(), cfg.grid.cell_count());
+    let measured = queries.measured_count();
+    assert!(measured > 10 && measured < queries.len() - 10, "{measured}");
+    let images =
+        Tensor::randn(0f32, 1.0, (1, cfg.input_channels(), cfg.image_height, cfg.image_width), &DEV)?;
+    let out = model.forward(&images, &[queries.to_query_set(&DEV)?], false)?;
+    // Layer 0: a measured query is zero, so its sampling offsets are the layer's bias; a ground query is
+    // `bev_ground_query`, so its offsets are the layer applied to it. Offsets = locations - reference.
+    let sda = &model.encoder.layers[0].attention.deformable_attention;
+    let so = sda.sampling_offsets.as_ref().context("SDA offsets")?;
+    let g = model.ground_query.as_ref().context("ground query")?;
+    let (heads, points) =
+        (cfg.view_transform.attention.num_heads, cfg.view_transform.attention.sampled_points());
+    // (row, column) pairs as the linear layer writes them -> (u, v) as the trace stores them.
+    let to_uv = |t: Tensor| -> Result<Vec<f32>> {
+        let t = t.reshape((heads * points, 2))?.to_vec2::<f32>()?;
+        Ok(t.into_iter().flat_map(|rc| [rc[1], rc[0]]).collect())
+    };
+    let for_zero =
+        to_uv(candle_core::Module::forward(so, &Tensor::zeros((1, cfg.embed_dims), DType::F32, &DEV)?)?)?;
+    let for_ground = to_uv(candle_core::Module::forward(so, &g.reshape((1, cfg.embed_dims))?)?)?;
+    assert!(for_zero.iter().zip(&for_ground).any(|(a, b)| (a - b).abs() > 1e-3));
+    let it = &out.layers[0][0];
+    let reference = it.reference.to_vec2::<f32>()?;
+    let locations = it.sda.locations.flatten_from(1)?.to_vec2::<f32>()?;
+    for i in 0..queries.len() {
+        let expected = if queries.measured[i] { &for_zero } else { &for_ground };
+        for (k, e) in expected.iter().enumerate() {
+            let offset = locations[i][k] - reference[i][k % 2];
+            // u wraps at the seam: compare modulo the feature width.
+            let fw = cfg.feature_hw().1 as f32;
+            let d = if k % 2 == 0 {
+                (offset - e).rem_euclid(fw).min((e - offset).rem_euclid(fw))
+            } else {
+                (offset - e).abs()
+            };
+            assert!(d < 1e-4, "query {i} (measured {}), component {k}: {offset} vs {e}", queries.measured[i]);
         }
     }
     Ok(())
@@ -388,6 +448,7 @@ fn weights_round_trip_through_safetensors() -> Result<()> {
     assert!(loaded.tensors.contains_key("encoder.layers.1.attentions.0.output_proj.bias"));
     assert!(loaded.tensors.contains_key("decoder.layer.1.running_mean"));
     assert!(loaded.tensors.contains_key("decoder.obj_layer.3.weight"));
+    assert_eq!(loaded.tensors.get("bev_ground_query").map(|t| t.dims().to_vec()), Some(vec![cfg.embed_dims]));
     let model = loaded.model()?;
     let queries = test_queries(&cfg);
     let images =

@@ -15,7 +15,7 @@ use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rot
 use recording::frames::load_frame;
 
 use crate::progress;
-use crate::train::{frame_inputs, frame_labels, frame_pano_from_bev, open};
+use crate::train::{frame_gravity, frame_inputs, frame_labels, open};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -60,31 +60,32 @@ struct Report<'a> {
     noise_deg: Option<(f64, f64)>,
     metrics: &'a Metrics,
     class_names: Vec<&'static str>,
-    /// Scored cells split by whether they hold a BEV query (model runs only).
-    queries: Option<QueryCoverage>,
+    /// Scored cells split by whether a depth point falls in them (model runs only).
+    measured: Option<MeasuredSplit>,
 }
 
-/// How the scored (ground-truth observed) cells split into cells that hold a BEV query, i.e. a LiDAR
-/// point, and cells the decoder has to fill from their neighbours; accuracy on each.
+/// How the scored (ground-truth observed) cells split into measured cells, which a depth (LiDAR) point
+/// falls in, and the rest, which only a ground query (or, without them, the decoder's neighbourhood)
+/// covers; accuracy on each.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
-struct QueryCoverage {
+struct MeasuredSplit {
     scored_cells: u64,
-    queried_cells: u64,
-    correct_queried: u64,
+    measured_cells: u64,
+    correct_measured: u64,
     correct_other: u64,
 }
 
-impl QueryCoverage {
-    fn add(&mut self, gt: &[u8], observed: &[bool], pred: &[u8], query_mask: &[u8]) {
-        for (((&g, &o), &p), &q) in gt.iter().zip(observed).zip(pred).zip(query_mask) {
+impl MeasuredSplit {
+    fn add(&mut self, gt: &[u8], observed: &[bool], pred: &[u8], measured_mask: &[u8]) {
+        for (((&g, &o), &p), &q) in gt.iter().zip(observed).zip(pred).zip(measured_mask) {
             if !o {
                 continue;
             }
             self.scored_cells += 1;
             let hit = u64::from(g == p);
             if q != 0 {
-                self.queried_cells += 1;
-                self.correct_queried += hit;
+                self.measured_cells += 1;
+                self.correct_measured += hit;
             } else {
                 self.correct_other += hit;
             }
@@ -96,12 +97,12 @@ impl QueryCoverage {
             if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) }
         };
         format!(
-            "BEV queries: {} of the {} scored cells ({}) hold a LiDAR query; Acc {} on those, {} on the rest",
-            self.queried_cells,
+            "Measured cells: {} of the {} scored cells ({}) hold a depth point; Acc {} on those, {} on the rest",
+            self.measured_cells,
             self.scored_cells,
-            ratio(self.queried_cells, self.scored_cells),
-            ratio(self.correct_queried, self.queried_cells),
-            ratio(self.correct_other, self.scored_cells - self.queried_cells),
+            ratio(self.measured_cells, self.scored_cells),
+            ratio(self.correct_measured, self.measured_cells),
+            ratio(self.correct_other, self.scored_cells - self.measured_cells),
         )
     }
 }
@@ -124,7 +125,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut cm = ConfusionMatrix::new(NUM_CLASSES)?;
     let mut gts: Vec<BevLabels> = Vec::new();
     let mut frames = 0usize;
-    let mut coverage = QueryCoverage::default();
+    let mut coverage = MeasuredSplit::default();
     for path in &args.files {
         let (rec, index, tf) = open(path)?;
         let picked: Vec<usize> = (0..index.len()).step_by(args.frame_stride.max(1)).collect();
@@ -146,9 +147,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 depth = rotate_depth(&depth, r, DepthResampling::Splat);
             }
             // The noise is an unknown camera rotation: the model keeps the recorded gravity.
-            let pano_from_bev = frame_pano_from_bev(&frame, &tf);
+            let (pano_from_bev, camera_height_m) = frame_gravity(&frame, &tf);
             let PreparedFrame { image, queries } =
-                prepare_frame(&cfg, &pano, &depth, &pano_from_bev, &device)?;
+                prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
             let out =
                 model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
             let (pred, _) = predict(&out.logits)?;
@@ -179,7 +180,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             noise_deg: args.noise,
             metrics: &metrics,
             class_names: CLASSES.iter().map(|c| c.name).collect(),
-            queries: model.is_some().then_some(coverage),
+            measured: model.is_some().then_some(coverage),
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
@@ -225,17 +226,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn query_coverage_splits_the_scored_cells() {
-        let mut c = QueryCoverage::default();
-        // Cells: scored & queried & right, scored & queried & wrong, scored & unqueried & right,
-        // unscored (ignored), scored & unqueried & wrong.
+    fn measured_split_divides_the_scored_cells() {
+        let mut c = MeasuredSplit::default();
+        // Cells: scored & measured & right, scored & measured & wrong, scored & unmeasured & right,
+        // unscored (ignored), scored & unmeasured & wrong.
         c.add(&[1, 2, 3, 4, 5], &[true, true, true, false, true], &[1, 0, 3, 4, 0], &[1, 1, 0, 1, 0]);
-        assert_eq!((c.scored_cells, c.queried_cells, c.correct_queried, c.correct_other), (4, 2, 1, 1));
+        assert_eq!((c.scored_cells, c.measured_cells, c.correct_measured, c.correct_other), (4, 2, 1, 1));
         assert_eq!(
             c.line(),
-            "BEV queries: 2 of the 4 scored cells (50.0 %) hold a LiDAR query; Acc 50.0 % on those, 50.0 % on \
-             the rest"
+            "Measured cells: 2 of the 4 scored cells (50.0 %) hold a depth point; Acc 50.0 % on those, 50.0 % \
+             on the rest"
         );
-        assert!(QueryCoverage::default().line().contains("(-)"));
+        assert!(MeasuredSplit::default().line().contains("(-)"));
     }
 }

@@ -15,7 +15,7 @@ use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
 use recording::writer::{WriterOptions, copy_and_add};
 
 use crate::progress;
-use crate::train::{frame_inputs, frame_pano_from_bev, open};
+use crate::train::{frame_gravity, frame_inputs, open};
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -27,7 +27,8 @@ pub struct InferArgs {
     /// Output recording: a copy of the input plus the prediction topics (older ones are replaced).
     #[arg(long)]
     pub out: PathBuf,
-    /// Trace the observed cells whose row and column are multiples of N (every layer).
+    /// Trace the query cells (measured and, with ground queries, the others) whose row and column are
+    /// multiples of N (every layer).
     #[arg(long, default_value_t = 10)]
     pub trace_stride: usize,
 }
@@ -51,12 +52,16 @@ pub fn run(args: InferArgs) -> Result<()> {
         bar.inc(1);
         let frame = load_frame(&rec, &index, i, &tf).with_context(|| format!("frame {i}"))?;
         let (pano, depth) = frame_inputs(&frame, &cfg)?;
-        let pano_from_bev = frame_pano_from_bev(&frame, &tf);
-        let PreparedFrame { image, queries } = prepare_frame(&cfg, &pano, &depth, &pano_from_bev, &device)?;
+        let (pano_from_bev, camera_height_m) = frame_gravity(&frame, &tf);
+        let PreparedFrame { image, queries } =
+            prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
         let out = model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
         let (labels, conf) = predict(&out.logits)?;
         let mut heights = vec![f32::NAN; cfg.grid.cell_count()];
-        for (&c, p) in queries.cells.iter().zip(&queries.points_bev_m) {
+        // Heights of the measured cells only (ground queries' P is the assumed floor, not a measurement).
+        for ((&c, p), _) in
+            queries.cells.iter().zip(&queries.points_bev_m).zip(&queries.measured).filter(|(_, m)| **m)
+        {
             heights[c as usize] = p[2];
         }
         // The grid lies in `bev`; its pose is given in the camera's frame (the tilt it was levelled by).
@@ -125,7 +130,7 @@ pub fn run(args: InferArgs) -> Result<()> {
     )?;
     let path = writer.finish()?;
     eprintln!(
-        "wrote {} ({written} predictions, traces of observed cells on a {}-cell stride)",
+        "wrote {} ({written} predictions, traces of the query cells on a {}-cell stride)",
         path.display(),
         args.trace_stride
     );

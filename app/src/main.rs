@@ -67,6 +67,8 @@ enum Command {
 #[cfg(not(target_arch = "wasm32"))]
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    // Model passes (train, infer, eval, the viewer's inspector) reuse freed memory instead of re-faulting it.
+    humanoidpano::model::alloc::keep_freed_memory();
     let result = match cli.command {
         Command::Info(args) => info::run(args),
         Command::Synth(args) => synth::run(args),

@@ -114,17 +114,20 @@ pub(crate) fn frame_inputs(
     Ok((pano, depth))
 }
 
-/// `pano_from_bev` of a frame: the camera's tilt against the recorded gravity reference (`map`, else
-/// `odom`, in the tf tree at the panorama stamp); identity when the recording has none (`conventions.md`).
-pub(crate) fn frame_pano_from_bev(frame: &Frame, tf: &recording::tf::TfBuffer) -> Isometry3 {
-    pano_from_bev_at(tf, frame.pano_frame(), frame.pano_stamp_ns)
+/// `pano_from_bev` of a frame, the camera's tilt against the recorded gravity reference (`map`, else
+/// `odom`, in the tf tree at the panorama stamp; identity when the recording has none, `conventions.md`),
+/// and the camera's height above that frame's z = 0, taken as the floor (None without a reference).
+pub(crate) fn frame_gravity(frame: &Frame, tf: &recording::tf::TfBuffer) -> (Isometry3, Option<f32>) {
+    gravity_at(tf, frame.pano_frame(), frame.pano_stamp_ns)
 }
 
-fn pano_from_bev_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> Isometry3 {
-    ["map", "odom"]
-        .iter()
-        .find_map(|world| tf.lookup(world, pano_frame, stamp_ns).ok())
-        .map_or(Isometry3::IDENTITY, |world_from_pano| bev_from_pano(&world_from_pano).inverse())
+fn gravity_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> (Isometry3, Option<f32>) {
+    ["map", "odom"].iter().find_map(|world| tf.lookup(world, pano_frame, stamp_ns).ok()).map_or(
+        (Isometry3::IDENTITY, None),
+        |world_from_pano| {
+            (bev_from_pano(&world_from_pano).inverse(), Some(world_from_pano.translation.z as f32))
+        },
+    )
 }
 
 /// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
@@ -163,8 +166,14 @@ pub(crate) fn load_samples(
             bar.inc(1);
             let Some(map) = &frame.bev_gt else { continue };
             let (pano, depth) = frame_inputs(&frame, cfg)?;
-            let pano_from_bev = frame_pano_from_bev(&frame, &tf);
-            samples.push(TrainingSample { pano, depth, bev: frame_labels(map, cfg)?, pano_from_bev });
+            let (pano_from_bev, camera_height_m) = frame_gravity(&frame, &tf);
+            samples.push(TrainingSample {
+                pano,
+                depth,
+                bev: frame_labels(map, cfg)?,
+                pano_from_bev,
+                camera_height_m,
+            });
         }
         bar.finish_and_clear();
     }
@@ -186,8 +195,14 @@ fn example(
     sample: &humanoidpano::augment::AugmentedSample,
     device: &Device,
 ) -> Result<Example> {
-    let PreparedFrame { image, queries } =
-        prepare_frame(cfg, &sample.pano, &sample.depth, &sample.pano_from_bev, device)?;
+    let PreparedFrame { image, queries } = prepare_frame(
+        cfg,
+        &sample.pano,
+        &sample.depth,
+        &sample.pano_from_bev,
+        sample.camera_height_m,
+        device,
+    )?;
     let (r, c, l) = (cfg.grid.rows, cfg.grid.cols, cfg.n_classes);
     let target = Tensor::from_slice(&sample.target.probs, (r * c, l), device)?.t()?.reshape((l, r, c))?;
     let mask: Vec<f32> = sample.target.weight.iter().map(|&w| if w > 0.0 { 1.0 } else { 0.0 }).collect();
@@ -324,7 +339,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_tilt_comes_from_odom_and_is_identity_without_it() {
+    fn the_tilt_and_height_come_from_odom_and_are_unknown_without_it() {
         let mut tf = TfBuffer::new();
         // A torso pitched 3 deg and yawed 40 deg in odom; the camera 0.3 m above it, rolled 2 deg.
         let torso = Isometry3::from_yaw_pitch_roll(0.7, 3f64.to_radians(), 0.0, DVec3::new(1.0, 2.0, 0.9));
@@ -333,11 +348,13 @@ mod tests {
             TransformStamped::new(0, parent, child, t.translation, t.rotation)
         };
         tf.insert(&stamped("base_link", "pano", &mount), true);
-        assert_eq!(pano_from_bev_at(&tf, "pano", 0), Isometry3::IDENTITY, "no gravity reference");
+        assert_eq!(gravity_at(&tf, "pano", 0), (Isometry3::IDENTITY, None), "no gravity reference");
         tf.insert(&stamped("odom", "base_link", &torso), true);
-        let pano_from_bev = pano_from_bev_at(&tf, "pano", 0);
-        // bev's z is gravity's up: in odom it is +z, whatever the tilt.
+        let (pano_from_bev, camera_height_m) = gravity_at(&tf, "pano", 0);
         let odom_from_pano = torso * mount;
+        assert_eq!(camera_height_m, Some(odom_from_pano.translation.z as f32));
+        assert!((odom_from_pano.translation.z - 1.2).abs() < 0.01);
+        // bev's z is gravity's up: in odom it is +z, whatever the tilt.
         let up = odom_from_pano.transform_vector(pano_from_bev.transform_vector(DVec3::Z));
         assert!((up - DVec3::Z).length() < 1e-12, "{up}");
         // bev keeps the camera's yaw and origin.

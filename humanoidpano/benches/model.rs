@@ -17,7 +17,8 @@ use humanoidpano::model::sampler::{SamplerPadding, sda_sample};
 use humanoidpano::model::train::{Example, Trainer, TrainerParams, one_hot_targets};
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 
-/// A room-like set of observed cells: floor everywhere within 4.5 m, walls on a 4 m square.
+/// A room-like set of observed cells: floor everywhere within 4.5 m, walls on a 4 m square; the tiny
+/// preset's ground queries (floor 1.2 m below the camera) fill the rest of the grid.
 fn room_queries(cfg: &ModelConfig) -> BevQueries {
     let mut pts = Vec::new();
     for i in 0..400 {
@@ -32,7 +33,7 @@ fn room_queries(cfg: &ModelConfig) -> BevQueries {
             }
         }
     }
-    BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY).unwrap()
+    BevQueries::from_points(cfg.grid, &pts, &Isometry3::IDENTITY, cfg.ground_queries.then_some(-1.2)).unwrap()
 }
 
 /// CPU time of this process so far (sum of its threads' run time), if the kernel reports it.
@@ -72,6 +73,15 @@ fn tiny_forward(c: &mut Criterion) {
     let (rows, cols) = (cfg.grid.rows, cfg.grid.cols);
     let bev_query = Tensor::zeros((1, rows * cols, e), DType::F32, &dev).unwrap();
     let memory = Tensor::randn(0f32, 1.0, (1, rows, cols, e), &dev).unwrap();
+    // The peer of the allocator setting `hpano` makes at start: the same pass under glibc's defaults,
+    // measured before the setting (it cannot be undone within the process).
+    let mut group = c.benchmark_group("model_cpu");
+    group.sample_size(10);
+    group.bench_function("tiny_forward_default_malloc", |b| {
+        b.iter_custom(|n| cpu_time_of(n, || drop(model.forward(&images, &qs, false).unwrap())))
+    });
+    group.finish();
+    humanoidpano::model::alloc::keep_freed_memory();
     let mut group = c.benchmark_group("model");
     group.sample_size(20);
     group.bench_function(format!("tiny_forward_{}_queries", queries.len()), |b| {

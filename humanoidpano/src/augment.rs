@@ -270,6 +270,8 @@ pub struct TrainingSample {
     pub bev: BevLabels,
     /// The camera's tilt against gravity (`pano_from_bev`, a rotation; identity when unknown).
     pub pano_from_bev: Isometry3,
+    /// The camera's height above the floor, metres, when the recording gives it.
+    pub camera_height_m: Option<f32>,
 }
 
 /// The random draws of one augmentation.
@@ -332,6 +334,8 @@ pub struct AugmentedSample {
     pub target: SoftBevTarget,
     /// `pano_from_bev` of the transformed sample (of the depth's sample when mixing).
     pub pano_from_bev: Isometry3,
+    /// The camera height of the depth's sample (flips and yaw rotations keep it).
+    pub camera_height_m: Option<f32>,
     pub params: AugmentParams,
 }
 
@@ -356,6 +360,7 @@ pub fn augment(
             depth: depth_a,
             target: target_a,
             pano_from_bev: gravity_a,
+            camera_height_m: a.camera_height_m,
             params: *params,
         });
     };
@@ -375,13 +380,13 @@ pub fn augment(
     for (x, &y) in pano.data.iter_mut().zip(&pano_b.data) {
         *x = lambda * *x + (1.0 - lambda) * y;
     }
-    let (depth, pano_from_bev) = if lambda >= 0.5 {
-        (depth_a, gravity_a)
+    let (depth, pano_from_bev, camera_height_m) = if lambda >= 0.5 {
+        (depth_a, gravity_a, a.camera_height_m)
     } else {
-        (t.apply_to_depth(&b.depth), t.apply_to_pano_from_bev(&b.pano_from_bev))
+        (t.apply_to_depth(&b.depth), t.apply_to_pano_from_bev(&b.pano_from_bev), b.camera_height_m)
     };
     let target = target_a.mix(&target_b, lambda)?;
-    Ok(AugmentedSample { pano, depth, target, pano_from_bev, params: *params })
+    Ok(AugmentedSample { pano, depth, target, pano_from_bev, camera_height_m, params: *params })
 }
 
 fn check_sample(s: &TrainingSample) -> Result<()> {
@@ -476,6 +481,7 @@ mod tests {
             depth: DepthImage::from_raw(4, 2, vec![value; 8]).unwrap(),
             bev: BevLabels::new(grid, vec![label; 2], observed).unwrap(),
             pano_from_bev: Isometry3::from_yaw_pitch_roll(0.0, value as f64 * 1e-3, 0.0, DVec3::ZERO),
+            camera_height_m: Some(value / 10.0),
         };
         let a = sample(1, 10.0, vec![true, true]);
         let b = sample(2, 20.0, vec![true, false]);
@@ -489,7 +495,9 @@ mod tests {
         };
         assert!(tilt_of(&out, &a) < 1e-9);
         let under = AugmentParams { mix_lambda: Some(0.25), ..params };
-        assert!(tilt_of(&augment(&a, Some(&b), &under, 3).unwrap(), &b) < 1e-9);
+        let mixed_under = augment(&a, Some(&b), &under, 3).unwrap();
+        assert!(tilt_of(&mixed_under, &b) < 1e-9);
+        assert_eq!((out.camera_height_m, mixed_under.camera_height_m), (Some(1.0), Some(2.0)));
         assert_eq!(out.target.cell(0, 0), Some(&[0.0, 0.75, 0.25][..]));
         assert_eq!(out.target.weight, vec![1.0, 0.75]);
         assert_eq!(out.target.cell(0, 1), Some(&[0.0, 1.0, 0.0][..]));

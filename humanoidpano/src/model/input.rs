@@ -56,22 +56,33 @@ impl GridSpec {
     }
 }
 
-/// The observed BEV queries of one frame: cells, P (Eq. 2 input) and S = (phi, theta) of P in `pano`.
+/// The BEV queries of one frame: cells, P (Eq. 2 input) and S = (phi, theta) of P in `pano`. The observed
+/// (measured) cells are those a depth point falls in; with ground queries, every other cell of the grid is
+/// a query too, with P on the floor.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BevQueries {
     pub grid: GridSpec,
-    /// Flat indices `row * cols + col` of the observed cells, ascending.
+    /// Flat indices `row * cols + col` of the query cells, ascending.
     pub cells: Vec<u32>,
-    /// P per observed cell, in `bev`, metres.
+    /// P per query cell, in `bev`, metres.
     pub points_bev_m: Vec<[f32; 3]>,
-    /// S per observed cell: (phi, theta) radians of `pano_from_bev * P`.
+    /// S per query cell: (phi, theta) radians of `pano_from_bev * P`.
     pub spherical: Vec<[f32; 2]>,
+    /// Per query cell: a depth point fell in it (false: a ground query).
+    pub measured: Vec<bool>,
 }
 
 impl BevQueries {
     /// From rasterised heights (P = cell centre at the cell's height). `pano_from_bev` is identity when no
-    /// gravity is known.
-    pub fn from_heights(grid: GridSpec, heights: &BevHeights, pano_from_bev: &Isometry3) -> Result<Self> {
+    /// gravity is known. With `ground_z_m` (the floor's z in `bev`, i.e. minus the camera height), the
+    /// cells without a height become ground queries at P = (cell centre, `ground_z_m`): where the floor is
+    /// free their S looks at it, where something stands on it S looks at that.
+    pub fn from_heights(
+        grid: GridSpec,
+        heights: &BevHeights,
+        pano_from_bev: &Isometry3,
+        ground_z_m: Option<f32>,
+    ) -> Result<Self> {
         if heights.grid.rows as usize != grid.rows || heights.grid.cols as usize != grid.cols {
             return Err(Error::ShapeMismatch {
                 what: "bev heights",
@@ -81,22 +92,50 @@ impl BevQueries {
                 b_height: grid.rows,
             });
         }
-        let mut out = Self { grid, cells: Vec::new(), points_bev_m: Vec::new(), spherical: Vec::new() };
-        for p in heights.reference_points() {
-            let point = p.point_in_bev;
+        let mut out = Self {
+            grid,
+            cells: Vec::new(),
+            points_bev_m: Vec::new(),
+            spherical: Vec::new(),
+            measured: Vec::new(),
+        };
+        let mut push = |cell: u32, point: Vec3, measured: bool| {
             let p_pano = pano_from_bev.transform_point(point.as_dvec3());
             // A point at the camera centre has no direction: leave it unobserved.
-            let Some(s) = SphericalCoords::from_point(p_pano) else { continue };
-            out.cells.push(p.row * grid.cols as u32 + p.col);
+            let Some(s) = SphericalCoords::from_point(p_pano) else { return };
+            out.cells.push(cell);
             out.points_bev_m.push(point.to_array());
             out.spherical.push([s.phi as f32, s.theta as f32]);
+            out.measured.push(measured);
+        };
+        let ground = ground_z_m.filter(|z| z.is_finite());
+        let bev_grid = heights.grid;
+        let mut measured = heights.reference_points().into_iter().peekable();
+        for cell in 0..grid.cell_count() as u32 {
+            if let Some(p) = measured.next_if(|p| p.row * grid.cols as u32 + p.col == cell) {
+                push(cell, p.point_in_bev, true);
+            } else if let Some(z) = ground {
+                let (r, c) = (cell / grid.cols as u32, cell % grid.cols as u32);
+                push(cell, bev_grid.cell_centre(r, c).extend(z), false);
+            }
         }
         Ok(out)
     }
 
-    /// From points already in `bev` (LiDAR or the depth image's pseudo point cloud).
-    pub fn from_points(grid: GridSpec, points_in_bev: &[Vec3], pano_from_bev: &Isometry3) -> Result<Self> {
-        Self::from_heights(grid, &grid.heights(points_in_bev)?, pano_from_bev)
+    /// From points already in `bev` (LiDAR or the depth image's pseudo point cloud); ground queries as
+    /// [`Self::from_heights`].
+    pub fn from_points(
+        grid: GridSpec,
+        points_in_bev: &[Vec3],
+        pano_from_bev: &Isometry3,
+        ground_z_m: Option<f32>,
+    ) -> Result<Self> {
+        Self::from_heights(grid, &grid.heights(points_in_bev)?, pano_from_bev, ground_z_m)
+    }
+
+    /// Number of measured (depth-observed) query cells.
+    pub fn measured_count(&self) -> usize {
+        self.measured.iter().filter(|&&m| m).count()
     }
 
     pub fn len(&self) -> usize {
@@ -107,11 +146,12 @@ impl BevQueries {
         self.cells.is_empty()
     }
 
-    /// Observed mask over the grid, 1 per observed cell.
+    /// Observed mask over the grid (`conventions.md`: the cell got a depth point), 1 per measured cell;
+    /// ground queries are not observed.
     pub fn mask(&self) -> Vec<u8> {
         let mut m = vec![0u8; self.grid.cell_count()];
-        for &c in &self.cells {
-            m[c as usize] = 1;
+        for (&c, &measured) in self.cells.iter().zip(&self.measured) {
+            m[c as usize] = u8::from(measured);
         }
         m
     }
@@ -124,12 +164,14 @@ impl BevQueries {
                 self.cells[k] = self.cells[i];
                 self.points_bev_m[k] = self.points_bev_m[i];
                 self.spherical[k] = self.spherical[i];
+                self.measured[k] = self.measured[i];
                 k += 1;
             }
         }
         self.cells.truncate(k);
         self.points_bev_m.truncate(k);
         self.spherical.truncate(k);
+        self.measured.truncate(k);
     }
 
     pub fn to_query_set(&self, device: &Device) -> candle_core::Result<QuerySet> {
@@ -137,7 +179,10 @@ impl BevQueries {
         let cells = Tensor::from_slice(&self.cells, n, device)?;
         let flat: Vec<f32> = self.spherical.iter().flatten().copied().collect();
         let spherical = Tensor::from_vec(flat, (n, 2), device)?;
-        Ok(QuerySet { cells, spherical })
+        let ground: Vec<u32> =
+            self.cells.iter().zip(&self.measured).filter(|&(_, &m)| !m).map(|(&c, _)| c).collect();
+        let ground_cells = Tensor::from_vec(ground.clone(), ground.len(), device)?;
+        Ok(QuerySet { cells, spherical, ground_cells })
     }
 }
 
@@ -289,11 +334,14 @@ pub struct PreparedFrame {
 /// Builds the network input from a panorama at the model's size (values in [0, 1]) and a depth panorama
 /// of any size: P comes from D's pseudo point cloud (the paper's route), D enters the network downsampled
 /// when the config asks for it. `pano_from_bev` is identity when no gravity reference is known.
+/// `camera_height_m` (above the floor, from the recording) places the ground queries of a config with
+/// `ground_queries`; without it the config's `camera_height_m` is assumed.
 pub fn prepare_frame(
     cfg: &super::ModelConfig,
     pano: &ImageF32,
     depth: &DepthImage,
     pano_from_bev: &Isometry3,
+    camera_height_m: Option<f32>,
     device: &Device,
 ) -> Result<PreparedFrame> {
     if pano.width as usize != cfg.image_width || pano.height as usize != cfg.image_height {
@@ -308,7 +356,9 @@ pub fn prepare_frame(
     let bev_from_pano = pano_from_bev.inverse();
     let mut points = Vec::new();
     crate::projection::depth_to_points_into(depth, &bev_from_pano, &mut points);
-    let queries = BevQueries::from_points(cfg.grid, &points, pano_from_bev)?;
+    let ground_z_m =
+        cfg.ground_queries.then(|| -camera_height_m.filter(|h| h.is_finite()).unwrap_or(cfg.camera_height_m));
+    let queries = BevQueries::from_points(cfg.grid, &points, pano_from_bev, ground_z_m)?;
     let small;
     let d = if cfg.depth_input {
         small = if depth.width as usize == cfg.image_width && depth.height as usize == cfg.image_height {
@@ -389,12 +439,51 @@ mod tests {
     fn heights_take_the_max_below_the_clip() {
         let g = grid();
         let pts = [Vec3::new(0.7, 1.2, -1.0), Vec3::new(0.6, 1.1, 0.3), Vec3::new(0.6, 1.1, 2.0)];
-        let q = BevQueries::from_points(g, &pts, &Isometry3::IDENTITY).unwrap();
+        let q = BevQueries::from_points(g, &pts, &Isometry3::IDENTITY, None).unwrap();
         assert_eq!(q.cells, vec![0]);
         assert_eq!(q.points_bev_m[0], [0.75, 1.25, 0.3]);
         let s = SphericalCoords::from_point(glam::DVec3::new(0.75, 1.25, 0.3)).unwrap();
         assert!((q.spherical[0][0] - s.phi as f32).abs() < 1e-6);
         assert!((q.spherical[0][1] - s.theta as f32).abs() < 1e-6);
+    }
+
+    #[test]
+    fn ground_queries_fill_every_other_cell_on_the_floor() {
+        let g = grid();
+        let pts = [Vec3::new(0.6, 1.1, 0.3), Vec3::new(-0.6, -1.1, -1.4)];
+        let tilt = Isometry3::from_yaw_pitch_roll(0.0, 0.05, 0.0, glam::DVec3::ZERO);
+        let q = BevQueries::from_points(g, &pts, &tilt, Some(-1.5)).unwrap();
+        // Every cell is a query, in ascending order; the two with a point are measured.
+        assert_eq!(q.cells, (0..24).collect::<Vec<u32>>());
+        let measured: Vec<u32> =
+            q.cells.iter().zip(&q.measured).filter(|(_, m)| **m).map(|(c, _)| *c).collect();
+        assert_eq!(measured, vec![0, 23]);
+        assert_eq!(q.measured_count(), 2);
+        assert_eq!(q.points_bev_m[0], [0.75, 1.25, 0.3]);
+        assert_eq!(q.points_bev_m[23], [-0.75, -1.25, -1.4]);
+        // Cell 7 (row 1, col 1) has no point: P is its centre on the floor, S that point seen through the tilt.
+        assert_eq!(q.points_bev_m[7], [0.25, 0.75, -1.5]);
+        let s =
+            SphericalCoords::from_point(tilt.transform_point(glam::DVec3::new(0.25, 0.75, -1.5))).unwrap();
+        assert!(
+            (q.spherical[7][0] - s.phi as f32).abs() < 1e-6
+                && (q.spherical[7][1] - s.theta as f32).abs() < 1e-6
+        );
+        // The observed mask is the measured cells only; the query set lists the ground cells.
+        let mask = q.mask();
+        assert_eq!(mask.iter().filter(|&&m| m != 0).count(), 2);
+        assert!(mask[0] == 1 && mask[23] == 1);
+        let set = q.to_query_set(&Device::Cpu).unwrap();
+        assert_eq!(set.cells.dim(0).unwrap(), 24);
+        let ground = set.ground_cells.to_vec1::<u32>().unwrap();
+        assert_eq!(ground, (1..23).collect::<Vec<u32>>());
+        // Without a ground height only the measured cells are queries, and none is a ground query.
+        let plain = BevQueries::from_points(g, &pts, &tilt, None).unwrap();
+        assert_eq!(plain.cells, vec![0, 23]);
+        assert!(plain.measured.iter().all(|&m| m));
+        assert_eq!(plain.to_query_set(&Device::Cpu).unwrap().ground_cells.dim(0).unwrap(), 0);
+        // A non-finite height adds no ground query.
+        assert_eq!(BevQueries::from_points(g, &pts, &tilt, Some(f32::NAN)).unwrap().len(), 2);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The HumanoidPano network (Sec. 3.2, Fig. 2) in candle: image encoder, PD attention view transform, BEV
 //! decoder, traces of the attention, weights I/O and the training loss. Knows nothing about MCAP or UI.
 
+pub mod alloc;
 pub mod attention;
 pub mod backbone;
 pub mod conv;
@@ -47,6 +48,19 @@ pub struct ModelConfig {
     pub backbone: BackboneConfig,
     pub view_transform: ViewTransformConfig,
     pub decoder: DecoderConfig,
+    /// Ground queries: every cell that no depth point falls in still gets a BEV query, with P at the cell
+    /// centre on the floor (see [`BevQueries::from_heights`]) and the learned `bev_ground_query` as its
+    /// initial query, so the attention reads the panorama for the cells a sparse LiDAR scan misses. Off
+    /// in the paper's presets (360BEV's dense depth observes nearly every cell).
+    #[serde(default)]
+    pub ground_queries: bool,
+    /// Camera height above the floor (metres) assumed for ground queries when the recording gives none.
+    #[serde(default = "default_camera_height_m")]
+    pub camera_height_m: f32,
+}
+
+fn default_camera_height_m() -> f32 {
+    1.5
 }
 
 impl ModelConfig {
@@ -72,6 +86,8 @@ impl ModelConfig {
                 attention: AttentionConfig { embed_dims: embed, ..Default::default() },
             },
             decoder: DecoderConfig { channels: [32, 32, 32], first_kernel: 3, dilations: [1, 2, 4, 8] },
+            ground_queries: true,
+            camera_height_m: default_camera_height_m(),
         }
     }
 
@@ -101,6 +117,8 @@ impl ModelConfig {
                 ..Default::default()
             },
             decoder: DecoderConfig::default(),
+            ground_queries: false,
+            camera_height_m: default_camera_height_m(),
         }
     }
 
@@ -166,6 +184,9 @@ impl ModelConfig {
         if self.decoder.dilations.iter().any(|&d| d == 0 || d > 64) {
             candle_core::bail!("config: decoder dilations {:?} outside 1..=64", self.decoder.dilations);
         }
+        if !(self.camera_height_m.is_finite() && (0.0..=10.0).contains(&self.camera_height_m)) {
+            candle_core::bail!("config: camera height {} m outside 0..=10", self.camera_height_m);
+        }
         if self.n_classes == 0 || self.n_classes > 256 {
             candle_core::bail!("config: {} classes outside 1..=256", self.n_classes);
         }
@@ -180,6 +201,8 @@ pub struct HumanoidPano {
     pub linear_fuse: Conv2d,
     pub encoder: view_transform::BevFormerEncoder,
     pub decoder: decoder::Decoder,
+    /// `bev_ground_query [E]`, the initial query of ground queries (with `ground_queries`).
+    pub ground_query: Option<Tensor>,
     cfg: ModelConfig,
 }
 
@@ -207,7 +230,17 @@ impl HumanoidPano {
         )?;
         let encoder = view_transform::BevFormerEncoder::new(&cfg.view_transform, vb.pp("encoder"))?;
         let decoder = decoder::Decoder::new(&cfg.decoder, cfg.embed_dims, cfg.n_classes, vb.pp("decoder"))?;
-        Ok(Self { encoder_backbone, linear_fuse, encoder, decoder, cfg: cfg.clone() })
+        // Like BEVFormer's `bev_embedding` (an nn.Embedding, N(0, 1)).
+        let ground_query = if cfg.ground_queries {
+            Some(vb.get_with_hints(
+                cfg.embed_dims,
+                "bev_ground_query",
+                candle_nn::Init::Randn { mean: 0.0, stdev: 1.0 },
+            )?)
+        } else {
+            None
+        };
+        Ok(Self { encoder_backbone, linear_fuse, encoder, decoder, ground_query, cfg: cfg.clone() })
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -243,7 +276,28 @@ impl HumanoidPano {
         let flat = features.flatten_from(2)?.transpose(1, 2)?.contiguous()?;
         let (rows, cols) = (self.cfg.grid.rows, self.cfg.grid.cols);
         // 360BEV's BEV queries are zeros; positions enter through the reference points (and SGC's f_pos).
-        let bev_query = Tensor::zeros((b, rows * cols, e), DType::F32, images.device())?;
+        // Ground queries start from the learned `bev_ground_query` instead.
+        let zeros = Tensor::zeros((rows * cols, e), DType::F32, images.device())?;
+        let bev_query = match &self.ground_query {
+            Some(g) if queries.iter().any(|q| q.ground_cells.dim(0).is_ok_and(|n| n > 0)) => {
+                let per_frame = queries
+                    .iter()
+                    .map(|q| {
+                        let n = q.ground_cells.dim(0)?;
+                        if n == 0 {
+                            return Ok(zeros.clone());
+                        }
+                        zeros.index_add(
+                            &q.ground_cells,
+                            &g.reshape((1, e))?.broadcast_as((n, e))?.contiguous()?,
+                            0,
+                        )
+                    })
+                    .collect::<candle_core::Result<Vec<_>>>()?;
+                Tensor::stack(&per_frame, 0)?
+            }
+            _ => zeros.unsqueeze(0)?.broadcast_as((b, rows * cols, e))?.contiguous()?,
+        };
         let (memory, layers) = self.encoder.forward(&bev_query, &flat, queries, (fh, fw), train)?;
         // [B, R*C, E] -> [B, R, C, E], the decoder's channels-last layout.
         let memory = memory.reshape((b, rows, cols, e))?;

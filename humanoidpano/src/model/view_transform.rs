@@ -78,6 +78,8 @@ pub struct QuerySet {
     pub cells: Tensor,
     /// `[Nq, 2]` (phi, theta) of P in `pano`, Eq. 2.
     pub spherical: Tensor,
+    /// `[Ng]` u32, the cells among `cells` that are ground queries (no depth point; P on the floor).
+    pub ground_cells: Tensor,
 }
 
 /// 360BEV's `BEVFormerLayer`: `attentions.0`, `norms.0`, `ffns.0`, `norms.1`.
