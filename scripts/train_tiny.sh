@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Trains and evaluates the tiny HumanoidPano model on synthetic scenes, as docs/model.md documents:
-#   1. `hpano synth` training scenes (seeds 10..99, 3 s each, every 10th frame) and held-out scenes
-#      (seeds 100..131, every 5th frame; the sample walks are seed 2, so neither set contains them), into
-#      target/tiny/ (reused when present; about 2 s a scene);
+#   1. `hpano synth` training scenes (seeds 10..99, 3 s each, every 10th frame), held-out scenes
+#      (seeds 100..131, every 5th frame) and validation scenes (seeds 132..147, every 5th frame; only for
+#      choosing --logit-adjust); the sample walks are seed 2, so no set contains them. Into target/tiny/
+#      (reused when present; about 2 s a scene);
 #   2. `hpano train` of the four rows of the paper's Table 4 (base = no SDA, no SGC; +SDA; +SGC; +AUG);
-#   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3).
+#   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3),
+#      at the logit adjustment TAU (default 0.5, chosen with `tune ROW` on the validation scenes).
 # Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder.
-# Usage: scripts/train_tiny.sh [data|train ROW|eval ROW|baseline|noise ROW|all]
+# Usage: scripts/train_tiny.sh [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|all]
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row.
 # Runs at nice 19; a row of 6 epochs takes about 17 min on 2 idle cores. Not part of CI.
 set -euo pipefail
@@ -20,7 +22,9 @@ run() { nice -n 19 "$hpano" "$@"; }
 # Many short scenes rather than a few long ones: frames of one walk are nearly alike, scenes differ.
 train_seeds=($(seq 10 99))
 heldout_seeds=($(seq 100 131))
+val_seeds=($(seq 132 147))
 epochs="${EPOCHS:-6}"
+tau="${TAU:-0.5}"
 train_stride=10
 heldout_stride=5
 
@@ -35,10 +39,12 @@ synth() {
 
 train_files() { for s in "${train_seeds[@]}"; do echo "$work/train_$s.mcap"; done; }
 heldout_files() { for s in "${heldout_seeds[@]}"; do echo "$work/heldout_$s.mcap"; done; }
+val_files() { for s in "${val_seeds[@]}"; do echo "$work/val_$s.mcap"; done; }
 
 data() {
   for s in "${train_seeds[@]}"; do synth "$s" "$work/train_$s.mcap"; done
   for s in "${heldout_seeds[@]}"; do synth "$s" "$work/heldout_$s.mcap"; done
+  for s in "${val_seeds[@]}"; do synth "$s" "$work/val_$s.mcap"; done
 }
 
 row_flags() {
@@ -58,13 +64,27 @@ train() {
     --frame-stride "$train_stride" --seed 1 --class-balance 0.5 $(row_flags "$row")
 }
 
+# The validation scenes at several logit adjustments (Acc against mIoU); the held-out scenes stay unseen.
+tune() {
+  local row=$1
+  # shellcheck disable=SC2046
+  run eval $(val_files) --baseline --frame-stride "$heldout_stride" | sed -n 3,4p
+  for t in 0 0.25 0.5 0.75 1; do
+    echo "--logit-adjust $t"
+    # shellcheck disable=SC2046
+    run eval $(val_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+      --logit-adjust "$t" | sed -n 4p
+  done
+}
+
 evaluate() {
   local row=$1
   # shellcheck disable=SC2046
   run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
-    --json >"$work/eval_$row.json"
+    --logit-adjust "$tau" --json >"$work/eval_$row.json"
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride"
+  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+    --logit-adjust "$tau"
 }
 
 baseline() {
@@ -76,13 +96,15 @@ noise() {
   local row=$1
   for n in 5,0 0,5 5,5; do
     # shellcheck disable=SC2046
-    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" --noise "$n"
+    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+      --logit-adjust "$tau" --noise "$n"
   done
 }
 
 case "${1:-all}" in
   data) data ;;
   train) data; train "$2" ;;
+  tune) data; tune "$2" ;;
   eval) evaluate "$2" ;;
   baseline) baseline ;;
   noise) noise "$2" ;;
@@ -94,5 +116,5 @@ case "${1:-all}" in
     noise sgc
     noise aug
     ;;
-  *) echo "usage: $0 [data|train ROW|eval ROW|baseline|noise ROW|all]" >&2; exit 2 ;;
+  *) echo "usage: $0 [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|all]" >&2; exit 2 ;;
 esac

@@ -12,9 +12,11 @@ use humanoidpano::model::attention::{AttentionConfig, SpatialCrossAttention};
 use humanoidpano::model::input::{BevQueries, GridSpec};
 use humanoidpano::model::sampler::{SamplerPadding, bilinear_taps, sda_sample};
 use humanoidpano::model::trace::{TraceSelection, build_trace};
-use humanoidpano::model::train::{Trainer, TrainerParams, masked_cross_entropy, one_hot_targets};
+use humanoidpano::model::train::{
+    Trainer, TrainerParams, adjust_logits, logit_adjustment, masked_cross_entropy, one_hot_targets, predict,
+};
 use humanoidpano::model::view_transform::{BevFormerLayer, ViewTransformConfig};
-use humanoidpano::model::weights::{Weights, save_varmap};
+use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, Weights, save_varmap};
 use humanoidpano::model::{HumanoidPano, ModelConfig, QuerySet};
 
 const DEV: Device = Device::Cpu;
@@ -425,6 +427,47 @@ fn ground_queries_start_from_the_learned_embedding() -> Result<()> {
                 (offset - e).abs()
             };
             assert!(d < 1e-4, "query {i} (measured {}), component {k}: {offset} vs {e}", queries.measured[i]);
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn logit_adjustment_divides_the_class_weights_back_out() -> Result<()> {
+    let w = [1.0f32, 0.1, 10.0];
+    let a = logit_adjustment(&w, 1.0);
+    assert_eq!(a[0], 0.0);
+    assert!((a[1] - 10f32.ln()).abs() < 1e-6 && (a[2] + 10f32.ln()).abs() < 1e-6);
+    assert!(logit_adjustment(&w, 0.0).iter().all(|&x| x == 0.0));
+    assert_eq!(logit_adjustment(&[0.0, f32::NAN], 1.0), vec![0.0, 0.0]);
+    // Two cells, three classes: class 2 leads the first cell by ln 4, class 0 the second by ln 2.
+    let logits = Tensor::from_vec(vec![0.0f32, 0.0, 0.0, 0.0, 4f32.ln(), -(2f32.ln())], (1, 3, 1, 2), &DEV)?;
+    assert_eq!(predict(&logits)?.0, vec![vec![2, 0]]);
+    // tau 1 gives class 1 (weight 0.1) +ln 10, class 2 (weight 10) -ln 10: class 1 wins both cells, and
+    // the softmax becomes w^-1 times the old probabilities, renormalised.
+    let adjusted = adjust_logits(&logits, &a)?;
+    let (ids, conf) = predict(&adjusted)?;
+    assert_eq!(ids, vec![vec![1, 1]]);
+    let p = [1.0f32, 10.0, 0.4]; // cell 0: e^0 / 1, e^0 / 0.1, e^(ln 4) / 10
+    assert!((conf[0][0] - p[1] / p.iter().sum::<f32>()).abs() < 1e-5);
+    assert!(adjust_logits(&logits, &[0.0, 0.0]).is_err());
+
+    // The weights' metadata carries them; `none`, garbage and the wrong count are told apart.
+    let cfg = tiny_test_config();
+    let trainer = Trainer::new(&cfg, TrainerParams::default())?;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("w.safetensors");
+    let weights: Vec<String> = (0..cfg.n_classes).map(|k| format!("{}", 0.5 + k as f32)).collect();
+    save_varmap(&path, &cfg, &trainer.varmap, &[(CLASS_WEIGHTS_KEY, weights.join(","))])?;
+    let read = Weights::load(&path)?.class_weights()?.context("class weights")?;
+    assert_eq!(read.len(), cfg.n_classes);
+    assert_eq!((read[0], read[3]), (0.5, 3.5));
+    for (note, ok) in [("none", true), ("1,2,x", false), ("1,2", false)] {
+        save_varmap(&path, &cfg, &trainer.varmap, &[(CLASS_WEIGHTS_KEY, note.to_string())])?;
+        let got = Weights::load(&path)?.class_weights();
+        assert_eq!(got.is_ok(), ok, "{note}");
+        if ok {
+            assert_eq!(got?, None);
         }
     }
     Ok(())

@@ -9,13 +9,13 @@ use humanoidpano::classes::{CLASSES, NUM_CLASSES};
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{PreparedFrame, prepare_frame};
-use humanoidpano::model::train::predict;
+use humanoidpano::model::train::{adjust_logits, predict};
 use humanoidpano::model::weights::Weights;
 use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rotation};
 use recording::frames::load_frame;
 
 use crate::progress;
-use crate::train::{frame_gravity, frame_inputs, frame_labels, open};
+use crate::train::{frame_gravity, frame_inputs, frame_labels, logit_adjustment_of, open};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -38,6 +38,10 @@ pub struct EvalArgs {
     /// Use every N-th frame.
     #[arg(long, default_value_t = 1)]
     pub frame_stride: usize,
+    /// Divide the class weights of the training loss back out of the softmax, to this power (0: the
+    /// class-balanced prediction; 1: the training labels' prior, the most accurate; see docs/model.md).
+    #[arg(long, default_value_t = 0.0)]
+    pub logit_adjust: f32,
     /// Ignore void cells (an option; the paper counts void as a class).
     #[arg(long)]
     pub exclude_void: bool,
@@ -118,6 +122,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         None => (humanoidpano::model::ModelConfig::tiny(), None),
     };
     let model = if args.baseline { None } else { model };
+    let adjustment = match (&weights, model.is_some()) {
+        (Some(w), true) => logit_adjustment_of(w, args.logit_adjust)?,
+        _ => None,
+    };
     if !args.baseline && model.is_none() {
         bail!("--weights is required unless --baseline");
     }
@@ -152,7 +160,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
             let out =
                 model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
-            let (pred, _) = predict(&out.logits)?;
+            let logits = match &adjustment {
+                Some(a) => adjust_logits(&out.logits, a)?,
+                None => out.logits,
+            };
+            let (pred, _) = predict(&logits)?;
             cm.add_slices(&gt.labels, &pred[0], Some(&gt.observed))?;
             coverage.add(&gt.labels, &gt.observed, &pred[0], &queries.mask());
         }

@@ -8,14 +8,14 @@ use anyhow::{Context as _, Result, bail};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{PreparedFrame, prepare_frame};
 use humanoidpano::model::trace::{TraceSelection, build_trace};
-use humanoidpano::model::train::predict;
+use humanoidpano::model::train::{adjust_logits, predict};
 use humanoidpano::model::weights::Weights;
 use recording::frames::{Topics, load_frame};
 use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
 use recording::writer::{WriterOptions, copy_and_add};
 
 use crate::progress;
-use crate::train::{frame_gravity, frame_inputs, open};
+use crate::train::{frame_gravity, frame_inputs, logit_adjustment_of, open};
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -31,6 +31,10 @@ pub struct InferArgs {
     /// multiples of N (every layer).
     #[arg(long, default_value_t = 10)]
     pub trace_stride: usize,
+    /// Divide the class weights of the training loss back out of the softmax, to this power (0: the
+    /// class-balanced prediction; 1: the training labels' prior, the most accurate; see docs/model.md).
+    #[arg(long, default_value_t = 0.0)]
+    pub logit_adjust: f32,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -39,6 +43,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         Weights::load(&args.weights).with_context(|| format!("loading {}", args.weights.display()))?;
     let cfg = weights.config.clone();
     let model = weights.model()?;
+    let adjustment = logit_adjustment_of(&weights, args.logit_adjust)?;
     let (rec, index, tf) = open(&args.input)?;
     if index.is_empty() {
         bail!("{}: no panorama frames", args.input.display());
@@ -56,7 +61,11 @@ pub fn run(args: InferArgs) -> Result<()> {
         let PreparedFrame { image, queries } =
             prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
         let out = model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
-        let (labels, conf) = predict(&out.logits)?;
+        let logits = match &adjustment {
+            Some(a) => adjust_logits(&out.logits, a)?,
+            None => out.logits.clone(),
+        };
+        let (labels, conf) = predict(&logits)?;
         let mut heights = vec![f32::NAN; cfg.grid.cell_count()];
         // Heights of the measured cells only (ground queries' P is the assumed floor, not a measurement).
         for ((&c, p), _) in

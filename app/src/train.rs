@@ -11,8 +11,8 @@ use humanoidpano::equirect::Equirect;
 use humanoidpano::image::{DepthImage, RgbImage};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{GridSpec, PreparedFrame, prepare_frame, resample_labels, resize_rgb};
-use humanoidpano::model::train::{Example, Trainer, TrainerParams, balanced_class_weights};
-use humanoidpano::model::weights::{Weights, load_into_varmap, save_varmap};
+use humanoidpano::model::train::{Example, Trainer, TrainerParams, balanced_class_weights, logit_adjustment};
+use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, Weights, load_into_varmap, save_varmap};
 use humanoidpano::model::{ModelConfig, SamplerPadding};
 use humanoidpano::projection::{ProjectionOptions, Projector};
 use rand::seq::SliceRandom as _;
@@ -128,6 +128,21 @@ fn gravity_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> 
             (bev_from_pano(&world_from_pano).inverse(), Some(world_from_pano.translation.z as f32))
         },
     )
+}
+
+/// The `--logit-adjust TAU` of `hpano infer` / `hpano eval`: per-class logit offsets that divide the
+/// training loss's class weights back out (`model::train::logit_adjustment`); None for TAU 0.
+pub(crate) fn logit_adjustment_of(weights: &Weights, tau: f32) -> Result<Option<Vec<f32>>> {
+    if !(tau.is_finite() && (0.0..=2.0).contains(&tau)) {
+        bail!("--logit-adjust must be in [0, 2], got {tau}");
+    }
+    if tau == 0.0 {
+        return Ok(None);
+    }
+    let class_weights = weights.class_weights()?.with_context(|| {
+        format!("--logit-adjust {tau}: the weights were trained without class weights (`--class-balance`)")
+    })?;
+    Ok(Some(logit_adjustment(&class_weights, tau)))
 }
 
 /// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
@@ -322,7 +337,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 ("hpano.train_frames", samples.len().to_string()),
                 ("hpano.aug", args.aug.to_string()),
                 ("hpano.class_balance", args.class_balance.to_string()),
-                ("hpano.class_weights", weights_note.clone()),
+                (CLASS_WEIGHTS_KEY, weights_note.clone()),
             ],
         )?;
     }

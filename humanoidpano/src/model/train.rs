@@ -191,6 +191,25 @@ pub fn trainable_vars(varmap: &VarMap) -> Vec<candle_core::Var> {
 /// Per batch element: class ids (row-major cells) and the max softmax probability per cell.
 pub type Predictions = (Vec<Vec<u8>>, Vec<Vec<f32>>);
 
+/// The logit adjustment that divides class weights back out of a class-weighted model's softmax, to the
+/// power `tau` (post-hoc logit adjustment, Menon et al., "Long-tail learning via logit adjustment", 2021):
+/// `-tau ln w_L` per class. Weighted cross-entropy fits softmax probabilities proportional to `w_L p(L | x)`;
+/// `tau` 1 gives back the prior of the training labels (the accuracy-optimal choice), 0 leaves the
+/// balanced prediction, values between trade accuracy on frequent classes against recall of rare ones.
+/// Non-positive or non-finite weights count as 1.
+pub fn logit_adjustment(class_weights: &[f32], tau: f32) -> Vec<f32> {
+    class_weights.iter().map(|&w| if w.is_finite() && w > 0.0 { -tau * w.ln() } else { 0.0 }).collect()
+}
+
+/// `logits [B, L, R, C]` plus a per-class `adjustment [L]` (see [`logit_adjustment`]).
+pub fn adjust_logits(logits: &Tensor, adjustment: &[f32]) -> candle_core::Result<Tensor> {
+    let l = logits.dim(1)?;
+    if adjustment.len() != l {
+        candle_core::bail!("logit adjustment: {} values for {l} classes", adjustment.len());
+    }
+    logits.broadcast_add(&Tensor::from_slice(adjustment, (1, l, 1, 1), logits.device())?)
+}
+
 /// Per-cell argmax `[B, R, C]` (u8 class ids) and max softmax probability of logits `[B, L, R, C]`.
 pub fn predict(logits: &Tensor) -> candle_core::Result<Predictions> {
     let probs = candle_nn::ops::softmax(logits, 1)?;

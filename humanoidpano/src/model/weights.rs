@@ -12,6 +12,8 @@ use crate::error::{Error, Result};
 
 /// Metadata key of the JSON [`ModelConfig`].
 pub const CONFIG_KEY: &str = "hpano.config";
+/// Metadata key of the loss's per-class weights (comma-separated, or `none`), written by `hpano train`.
+pub const CLASS_WEIGHTS_KEY: &str = "hpano.class_weights";
 /// Largest weights file we read (the MiT-B2 model is ~100 MB).
 pub const MAX_WEIGHTS_BYTES: u64 = 2 << 30;
 
@@ -50,6 +52,28 @@ impl Weights {
         let tensors =
             candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(model_err("weights file"))?;
         Ok(Self { config, tensors, metadata })
+    }
+
+    /// The class weights of the loss these weights were trained with (`hpano.class_weights`), if any.
+    pub fn class_weights(&self) -> Result<Option<Vec<f32>>> {
+        let Some(note) = self.metadata.get(CLASS_WEIGHTS_KEY).filter(|n| n.as_str() != "none") else {
+            return Ok(None);
+        };
+        let weights: Vec<f32> =
+            note.split(',').map(|w| w.trim().parse::<f32>()).collect::<std::result::Result<_, _>>().map_err(
+                |e| Error::Model { what: "weights file", message: format!("`{CLASS_WEIGHTS_KEY}`: {e}") },
+            )?;
+        if weights.len() != self.config.n_classes || weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+            return Err(Error::Model {
+                what: "weights file",
+                message: format!(
+                    "`{CLASS_WEIGHTS_KEY}` holds {} values for {} classes, or a non-positive one",
+                    weights.len(),
+                    self.config.n_classes
+                ),
+            });
+        }
+        Ok(Some(weights))
     }
 
     /// Builds the model from these tensors (every key the config needs must be present).
