@@ -9,7 +9,9 @@
 #      at the logit adjustment TAU (default 0.5, chosen with `tune ROW` on the validation scenes).
 # Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder.
 # Usage: scripts/train_tiny.sh [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|all]
-#   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row.
+#   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row, TAU the logit
+#   adjustment of eval and noise. SCENES=180 trains on 90 more scenes (seeds 148..237) and names the weights
+#   tiny_ROW_s180 (the committed model, sample_logs/README.md).
 # Runs at nice 19; a row of 6 epochs takes about 17 min on 2 idle cores. Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,6 +23,12 @@ run() { nice -n 19 "$hpano" "$@"; }
 
 # Many short scenes rather than a few long ones: frames of one walk are nearly alike, scenes differ.
 train_seeds=($(seq 10 99))
+tag=""
+case "${SCENES:-90}" in
+  90) ;;
+  180) train_seeds+=($(seq 148 237)); tag=_s180 ;;
+  *) echo "SCENES is 90 or 180" >&2; exit 2 ;;
+esac
 heldout_seeds=($(seq 100 131))
 val_seeds=($(seq 132 147))
 epochs="${EPOCHS:-6}"
@@ -60,7 +68,7 @@ row_flags() {
 train() {
   local row=$1
   # shellcheck disable=SC2046
-  run train --config tiny --data $(train_files) --out "$work/tiny_$row.safetensors" --epochs "$epochs" \
+  run train --config tiny --data $(train_files) --out "$work/tiny_$row$tag.safetensors" --epochs "$epochs" \
     --frame-stride "$train_stride" --seed 1 --class-balance 0.5 $(row_flags "$row")
 }
 
@@ -72,7 +80,7 @@ tune() {
   for t in 0 0.25 0.5 0.75 1; do
     echo "--logit-adjust $t"
     # shellcheck disable=SC2046
-    run eval $(val_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+    run eval $(val_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
       --logit-adjust "$t" | sed -n 4p
   done
 }
@@ -80,10 +88,10 @@ tune() {
 evaluate() {
   local row=$1
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
-    --logit-adjust "$tau" --json >"$work/eval_$row.json"
+  run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
+    --logit-adjust "$tau" --json >"$work/eval_$row$tag.json"
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+  run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
     --logit-adjust "$tau"
 }
 
@@ -96,7 +104,7 @@ noise() {
   local row=$1
   for n in 5,0 0,5 5,5; do
     # shellcheck disable=SC2046
-    run eval $(heldout_files) --weights "$work/tiny_$row.safetensors" --frame-stride "$heldout_stride" \
+    run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
       --logit-adjust "$tau" --noise "$n"
   done
 }
