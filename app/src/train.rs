@@ -354,6 +354,33 @@ mod tests {
     use super::*;
 
     #[test]
+    fn logit_adjust_needs_class_weights_and_a_sane_tau() {
+        let mut cfg = ModelConfig::tiny();
+        cfg.image_width = 32;
+        cfg.image_height = 16;
+        cfg.grid = GridSpec { rows: 4, cols: 4, resolution_m: 0.5, z_clip_m: 0.8 };
+        let trainer = Trainer::new(&cfg, TrainerParams::default()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.safetensors");
+        let weights_with = |note: &str| {
+            save_varmap(&path, &cfg, &trainer.varmap, &[(CLASS_WEIGHTS_KEY, note.to_string())]).unwrap();
+            Weights::load(&path).unwrap()
+        };
+        let unweighted = weights_with("none");
+        assert_eq!(logit_adjustment_of(&unweighted, 0.0).unwrap(), None);
+        let err = logit_adjustment_of(&unweighted, 0.5).unwrap_err().to_string();
+        assert!(err.contains("without class weights"), "{err}");
+        let note: Vec<String> =
+            (0..cfg.n_classes).map(|k| if k == 2 { "0.1".into() } else { "1".into() }).collect();
+        let weighted = weights_with(&note.join(","));
+        let a = logit_adjustment_of(&weighted, 0.5).unwrap().unwrap();
+        assert!((a[2] - 0.5 * 10f32.ln()).abs() < 1e-6 && a[0] == 0.0);
+        for bad in [f32::NAN, -0.1, 2.5] {
+            assert!(logit_adjustment_of(&weighted, bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
     fn the_tilt_and_height_come_from_odom_and_are_unknown_without_it() {
         let mut tf = TfBuffer::new();
         // A torso pitched 3 deg and yawed 40 deg in odom; the camera 0.3 m above it, rolled 2 deg.
