@@ -335,7 +335,7 @@ pub struct PreparedFrame {
 /// of any size: P comes from D's pseudo point cloud (the paper's route), D enters the network downsampled
 /// when the config asks for it. `pano_from_bev` is identity when no gravity reference is known.
 /// `camera_height_m` (above the floor, from the recording) places the ground queries of a config with
-/// `ground_queries`; without it the config's `camera_height_m` is assumed.
+/// `ground_queries`; without it, or outside 0.1 to 10 m, the config's `camera_height_m` is assumed.
 pub fn prepare_frame(
     cfg: &super::ModelConfig,
     pano: &ImageF32,
@@ -356,8 +356,9 @@ pub fn prepare_frame(
     let bev_from_pano = pano_from_bev.inverse();
     let mut points = Vec::new();
     crate::projection::depth_to_points_into(depth, &bev_from_pano, &mut points);
-    let ground_z_m =
-        cfg.ground_queries.then(|| -camera_height_m.filter(|h| h.is_finite()).unwrap_or(cfg.camera_height_m));
+    // A recorded height outside 0.1..=10 m (an odom frame whose z = 0 is not the floor) is not used.
+    let recorded = camera_height_m.filter(|h| h.is_finite() && (0.1..=10.0).contains(h));
+    let ground_z_m = cfg.ground_queries.then(|| -recorded.unwrap_or(cfg.camera_height_m));
     let queries = BevQueries::from_points(cfg.grid, &points, pano_from_bev, ground_z_m)?;
     let small;
     let d = if cfg.depth_input {
@@ -484,6 +485,29 @@ mod tests {
         assert_eq!(plain.to_query_set(&Device::Cpu).unwrap().ground_cells.dim(0).unwrap(), 0);
         // A non-finite height adds no ground query.
         assert_eq!(BevQueries::from_points(g, &pts, &tilt, Some(f32::NAN)).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn ground_queries_use_the_recorded_camera_height_when_it_is_plausible() {
+        let mut cfg = crate::model::ModelConfig::tiny();
+        cfg.image_width = 16;
+        cfg.image_height = 8;
+        cfg.grid = grid();
+        let pano = ImageF32::from_raw(16, 8, 3, vec![0.5; 16 * 8 * 3]).unwrap();
+        // No depth point at all: every cell is a ground query.
+        let depth = DepthImage::from_raw(16, 8, vec![0.0; 16 * 8]).unwrap();
+        let floor_z = |height: Option<f32>| {
+            let f = prepare_frame(&cfg, &pano, &depth, &Isometry3::IDENTITY, height, &Device::Cpu).unwrap();
+            assert_eq!((f.queries.len(), f.queries.measured_count()), (24, 0));
+            f.queries.points_bev_m[0][2]
+        };
+        assert_eq!(floor_z(Some(1.2)), -1.2);
+        for implausible in [None, Some(-0.4), Some(0.0), Some(40.0), Some(f32::NAN)] {
+            assert_eq!(floor_z(implausible), -cfg.camera_height_m, "{implausible:?}");
+        }
+        cfg.ground_queries = false;
+        let f = prepare_frame(&cfg, &pano, &depth, &Isometry3::IDENTITY, Some(1.2), &Device::Cpu).unwrap();
+        assert!(f.queries.is_empty());
     }
 
     #[test]
