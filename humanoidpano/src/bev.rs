@@ -254,7 +254,6 @@ impl BevLabels {
         Self::new(grid, labels, vec![true; n])
     }
 
-    /// Label at (row, col) if the cell exists and is observed.
     /// Adds the observed cells of each class to `counts[class]` (classes beyond `counts` are skipped).
     pub fn add_class_counts(&self, counts: &mut [u64]) {
         for (&l, &o) in self.labels.iter().zip(&self.observed) {
@@ -264,6 +263,7 @@ impl BevLabels {
         }
     }
 
+    /// Label at (row, col) if the cell exists and is observed.
     pub fn get(&self, row: u32, col: u32) -> Option<u8> {
         if row >= self.grid.rows || col >= self.grid.cols {
             return None;
