@@ -14,6 +14,7 @@ use humanoidpano::model::sampler::{SamplerPadding, bilinear_taps, sda_sample};
 use humanoidpano::model::trace::{TraceSelection, build_trace};
 use humanoidpano::model::train::{
     Trainer, TrainerParams, adjust_logits, logit_adjustment, masked_cross_entropy, one_hot_targets, predict,
+    predict_adjusted,
 };
 use humanoidpano::model::view_transform::{BevFormerLayer, ViewTransformConfig};
 use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, Weights, save_varmap};
@@ -450,6 +451,8 @@ fn logit_adjustment_divides_the_class_weights_back_out() -> Result<()> {
     assert_eq!(ids, vec![vec![1, 1]]);
     let p = [1.0f32, 10.0, 0.4]; // cell 0: e^0 / 1, e^0 / 0.1, e^(ln 4) / 10
     assert!((conf[0][0] - p[1] / p.iter().sum::<f32>()).abs() < 1e-5);
+    assert_eq!(predict_adjusted(&logits, Some(&a))?, (ids.clone(), conf.clone()));
+    assert_eq!(predict_adjusted(&logits, None)?.0, vec![vec![2, 0]]);
     assert!(adjust_logits(&logits, &[0.0, 0.0]).is_err());
 
     // The weights' metadata carries them; `none`, garbage and the wrong count are told apart.

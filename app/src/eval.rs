@@ -9,7 +9,7 @@ use humanoidpano::classes::{CLASSES, NUM_CLASSES};
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{PreparedFrame, prepare_frame};
-use humanoidpano::model::train::{adjust_logits, predict};
+use humanoidpano::model::train::predict_adjusted;
 use humanoidpano::model::weights::Weights;
 use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rotation};
 use recording::frames::load_frame;
@@ -160,11 +160,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
             let out =
                 model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
-            let logits = match &adjustment {
-                Some(a) => adjust_logits(&out.logits, a)?,
-                None => out.logits,
-            };
-            let (pred, _) = predict(&logits)?;
+            let (pred, _) = predict_adjusted(&out.logits, adjustment.as_deref())?;
             cm.add_slices(&gt.labels, &pred[0], Some(&gt.observed))?;
             coverage.add(&gt.labels, &gt.observed, &pred[0], &queries.mask());
         }

@@ -8,7 +8,7 @@ use anyhow::{Context as _, Result, bail};
 use humanoidpano::model::candle_core::{Device, Tensor};
 use humanoidpano::model::input::{PreparedFrame, prepare_frame};
 use humanoidpano::model::trace::{TraceSelection, build_trace};
-use humanoidpano::model::train::{adjust_logits, predict};
+use humanoidpano::model::train::predict_adjusted;
 use humanoidpano::model::weights::Weights;
 use recording::frames::{Topics, load_frame};
 use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
@@ -61,17 +61,13 @@ pub fn run(args: InferArgs) -> Result<()> {
         let PreparedFrame { image, queries } =
             prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
         let out = model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
-        let logits = match &adjustment {
-            Some(a) => adjust_logits(&out.logits, a)?,
-            None => out.logits.clone(),
-        };
-        let (labels, conf) = predict(&logits)?;
+        let (labels, conf) = predict_adjusted(&out.logits, adjustment.as_deref())?;
         let mut heights = vec![f32::NAN; cfg.grid.cell_count()];
         // Heights of the measured cells only (ground queries' P is the assumed floor, not a measurement).
-        for ((&c, p), _) in
-            queries.cells.iter().zip(&queries.points_bev_m).zip(&queries.measured).filter(|(_, m)| **m)
-        {
-            heights[c as usize] = p[2];
+        for ((&c, p), &measured) in queries.cells.iter().zip(&queries.points_bev_m).zip(&queries.measured) {
+            if measured {
+                heights[c as usize] = p[2];
+            }
         }
         // The grid lies in `bev`; its pose is given in the camera's frame (the tilt it was levelled by).
         let header = Header { stamp_ns: frame.pano_stamp_ns, frame_id: frame.pano_frame().to_string() };

@@ -19,12 +19,11 @@ const TRIM_THRESHOLD_BYTES: libc::c_int = 1 << 30;
 pub fn keep_freed_memory() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
-        // SAFETY: mallopt only sets two of glibc's malloc parameters; it takes no pointers and is safe
-        // to call at any time (glibc takes its arena lock).
-        unsafe {
-            libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
-                && libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1
-        }
+        // SAFETY: mallopt only sets one of glibc's malloc parameters; it takes no pointers and is safe
+        // to call at any time (glibc takes its arena lock). Both are set even if the first is refused.
+        let mmap = unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) };
+        let trim = unsafe { libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) };
+        mmap == 1 && trim == 1
     }
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
     {

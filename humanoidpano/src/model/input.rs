@@ -181,7 +181,8 @@ impl BevQueries {
         let spherical = Tensor::from_vec(flat, (n, 2), device)?;
         let ground: Vec<u32> =
             self.cells.iter().zip(&self.measured).filter(|&(_, &m)| !m).map(|(&c, _)| c).collect();
-        let ground_cells = Tensor::from_vec(ground.clone(), ground.len(), device)?;
+        let ground_len = ground.len();
+        let ground_cells = Tensor::from_vec(ground, ground_len, device)?;
         Ok(QuerySet { cells, spherical, ground_cells })
     }
 }

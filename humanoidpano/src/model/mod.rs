@@ -277,27 +277,23 @@ impl HumanoidPano {
         let (rows, cols) = (self.cfg.grid.rows, self.cfg.grid.cols);
         // 360BEV's BEV queries are zeros; positions enter through the reference points (and SGC's f_pos).
         // Ground queries start from the learned `bev_ground_query` instead.
+        if queries.len() != b {
+            candle_core::bail!("model: {} query sets for a batch of {b}", queries.len());
+        }
         let zeros = Tensor::zeros((rows * cols, e), DType::F32, images.device())?;
-        let bev_query = match &self.ground_query {
-            Some(g) if queries.iter().any(|q| q.ground_cells.dim(0).is_ok_and(|n| n > 0)) => {
-                let per_frame = queries
-                    .iter()
-                    .map(|q| {
-                        let n = q.ground_cells.dim(0)?;
-                        if n == 0 {
-                            return Ok(zeros.clone());
-                        }
-                        zeros.index_add(
-                            &q.ground_cells,
-                            &g.reshape((1, e))?.broadcast_as((n, e))?.contiguous()?,
-                            0,
-                        )
-                    })
-                    .collect::<candle_core::Result<Vec<_>>>()?;
-                Tensor::stack(&per_frame, 0)?
+        let initial = |q: &QuerySet| -> candle_core::Result<Tensor> {
+            let n = q.ground_cells.dim(0)?;
+            match &self.ground_query {
+                Some(g) if n > 0 => zeros.index_add(
+                    &q.ground_cells,
+                    &g.reshape((1, e))?.broadcast_as((n, e))?.contiguous()?,
+                    0,
+                ),
+                _ => Ok(zeros.clone()),
             }
-            _ => zeros.unsqueeze(0)?.broadcast_as((b, rows * cols, e))?.contiguous()?,
         };
+        let bev_query =
+            Tensor::stack(&queries.iter().map(initial).collect::<candle_core::Result<Vec<_>>>()?, 0)?;
         let (memory, layers) = self.encoder.forward(&bev_query, &flat, queries, (fh, fw), train)?;
         // [B, R*C, E] -> [B, R, C, E], the decoder's channels-last layout.
         let memory = memory.reshape((b, rows, cols, e))?;

@@ -210,6 +210,14 @@ pub fn adjust_logits(logits: &Tensor, adjustment: &[f32]) -> candle_core::Result
     logits.broadcast_add(&Tensor::from_slice(adjustment, (1, l, 1, 1), logits.device())?)
 }
 
+/// [`predict`] of the logits with an optional [`logit_adjustment`] added first.
+pub fn predict_adjusted(logits: &Tensor, adjustment: Option<&[f32]>) -> candle_core::Result<Predictions> {
+    match adjustment {
+        Some(a) => predict(&adjust_logits(logits, a)?),
+        None => predict(logits),
+    }
+}
+
 /// Per-cell argmax `[B, R, C]` (u8 class ids) and max softmax probability of logits `[B, L, R, C]`.
 pub fn predict(logits: &Tensor) -> candle_core::Result<Predictions> {
     let probs = candle_nn::ops::softmax(logits, 1)?;
