@@ -5,7 +5,7 @@
 //! The frame is the walk's own: panorama, LiDAR scan, transforms, BEV ground truth, and the prediction and SDA
 //! trace `hpano infer` wrote (`/humanoidpano/bev/pred`, `/humanoidpano/sda`; the tiny model's grid is coarser
 //! than the ground truth's, so the views compare on the prediction's grid). These tests check the UI's
-//! reaction, not the model. `UPDATE_SNAPSHOTS=1 cargo test -p hpano_tests --test viewer` refreshes the PNGs
+//! reaction, not the model. `UPDATE_SNAPSHOTS=1 cargo test -p hpano_tests viewer::` refreshes the PNGs
 //! (needed whenever the sample walk changes).
 
 use anyhow::Context as _;
