@@ -15,7 +15,7 @@ use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rot
 use recording::frames::load_frame;
 
 use crate::progress;
-use crate::train::{frame_gravity, frame_inputs, frame_labels, logit_adjustment_of, open};
+use crate::train::{LogitAdjust, frame_gravity, frame_inputs, frame_labels, open};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -38,10 +38,8 @@ pub struct EvalArgs {
     /// Use every N-th frame.
     #[arg(long, default_value_t = 1)]
     pub frame_stride: usize,
-    /// Divide the class weights of the training loss back out of the softmax, to this power (0: the
-    /// class-balanced prediction; 1: the training labels' prior, the most accurate; see docs/model.md).
-    #[arg(long, default_value_t = 0.0)]
-    pub logit_adjust: f32,
+    #[command(flatten)]
+    pub logit_adjust: LogitAdjust,
     /// Ignore void cells (an option; the paper counts void as a class).
     #[arg(long)]
     pub exclude_void: bool,
@@ -123,7 +121,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let model = if args.baseline { None } else { model };
     let adjustment = match (&weights, model.is_some()) {
-        (Some(w), true) => logit_adjustment_of(w, args.logit_adjust)?,
+        (Some(w), true) => args.logit_adjust.offsets(w)?,
         _ => None,
     };
     if !args.baseline && model.is_none() {

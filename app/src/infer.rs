@@ -15,7 +15,7 @@ use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
 use recording::writer::{WriterOptions, copy_and_add};
 
 use crate::progress;
-use crate::train::{frame_gravity, frame_inputs, logit_adjustment_of, open};
+use crate::train::{LogitAdjust, frame_gravity, frame_inputs, open};
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -31,10 +31,8 @@ pub struct InferArgs {
     /// multiples of N (every layer).
     #[arg(long, default_value_t = 10)]
     pub trace_stride: usize,
-    /// Divide the class weights of the training loss back out of the softmax, to this power (0: the
-    /// class-balanced prediction; 1: the training labels' prior, the most accurate; see docs/model.md).
-    #[arg(long, default_value_t = 0.0)]
-    pub logit_adjust: f32,
+    #[command(flatten)]
+    pub logit_adjust: LogitAdjust,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -43,7 +41,7 @@ pub fn run(args: InferArgs) -> Result<()> {
         Weights::load(&args.weights).with_context(|| format!("loading {}", args.weights.display()))?;
     let cfg = weights.config.clone();
     let model = weights.model()?;
-    let adjustment = logit_adjustment_of(&weights, args.logit_adjust)?;
+    let adjustment = args.logit_adjust.offsets(&weights)?;
     let (rec, index, tf) = open(&args.input)?;
     if index.is_empty() {
         bail!("{}: no panorama frames", args.input.display());

@@ -130,19 +130,33 @@ fn gravity_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> 
     )
 }
 
-/// The `--logit-adjust TAU` of `hpano infer` / `hpano eval`: per-class logit offsets that divide the
-/// training loss's class weights back out (`model::train::logit_adjustment`); None for TAU 0.
-pub(crate) fn logit_adjustment_of(weights: &Weights, tau: f32) -> Result<Option<Vec<f32>>> {
-    if !(tau.is_finite() && (0.0..=2.0).contains(&tau)) {
-        bail!("--logit-adjust must be in [0, 2], got {tau}");
+/// The `--logit-adjust TAU` of `hpano infer` and `hpano eval`.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct LogitAdjust {
+    /// Divide the class weights of the training loss back out of the softmax, to this power (0: the
+    /// class-balanced prediction; 1: the training labels' prior, the most accurate; see docs/model.md).
+    #[arg(long = "logit-adjust", default_value_t = 0.0)]
+    pub tau: f32,
+}
+
+impl LogitAdjust {
+    /// Per-class logit offsets that divide `weights`' training-loss class weights back out
+    /// (`model::train::logit_adjustment`); None for TAU 0.
+    pub(crate) fn offsets(self, weights: &Weights) -> Result<Option<Vec<f32>>> {
+        let tau = self.tau;
+        if !(tau.is_finite() && (0.0..=2.0).contains(&tau)) {
+            bail!("--logit-adjust must be in [0, 2], got {tau}");
+        }
+        if tau == 0.0 {
+            return Ok(None);
+        }
+        let class_weights = weights.class_weights()?.with_context(|| {
+            format!(
+                "--logit-adjust {tau}: the weights were trained without class weights (`--class-balance`)"
+            )
+        })?;
+        Ok(Some(logit_adjustment(&class_weights, tau)))
     }
-    if tau == 0.0 {
-        return Ok(None);
-    }
-    let class_weights = weights.class_weights()?.with_context(|| {
-        format!("--logit-adjust {tau}: the weights were trained without class weights (`--class-balance`)")
-    })?;
-    Ok(Some(logit_adjustment(&class_weights, tau)))
 }
 
 /// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
@@ -367,16 +381,16 @@ mod tests {
             Weights::load(&path).unwrap()
         };
         let unweighted = weights_with("none");
-        assert_eq!(logit_adjustment_of(&unweighted, 0.0).unwrap(), None);
-        let err = logit_adjustment_of(&unweighted, 0.5).unwrap_err().to_string();
+        assert_eq!(LogitAdjust { tau: 0.0 }.offsets(&unweighted).unwrap(), None);
+        let err = LogitAdjust { tau: 0.5 }.offsets(&unweighted).unwrap_err().to_string();
         assert!(err.contains("without class weights"), "{err}");
         let note: Vec<String> =
             (0..cfg.n_classes).map(|k| if k == 2 { "0.1".into() } else { "1".into() }).collect();
         let weighted = weights_with(&note.join(","));
-        let a = logit_adjustment_of(&weighted, 0.5).unwrap().unwrap();
+        let a = LogitAdjust { tau: 0.5 }.offsets(&weighted).unwrap().unwrap();
         assert!((a[2] - 0.5 * 10f32.ln()).abs() < 1e-6 && a[0] == 0.0);
         for bad in [f32::NAN, -0.1, 2.5] {
-            assert!(logit_adjustment_of(&weighted, bad).is_err(), "{bad}");
+            assert!(LogitAdjust { tau: bad }.offsets(&weighted).is_err(), "{bad}");
         }
     }
 
