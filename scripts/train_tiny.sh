@@ -12,7 +12,7 @@
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row, TAU the logit
 #   adjustment of eval and noise. SCENES=180 trains on 90 more scenes (seeds 148..237) and names the weights
 #   tiny_ROW_s180 (the committed model, sample_logs/README.md).
-# Runs at nice 19; a row of 6 epochs takes about 17 min on 2 idle cores. Not part of CI.
+# Runs at nice 19; a row of 6 epochs took 9.5 to 10 min on 2 idle cores (docs/model.md; SCENES=180 about 2.4 min an epoch). Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=target/tiny
