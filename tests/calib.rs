@@ -7,16 +7,15 @@ use std::time::Instant;
 
 use anyhow::{Context as _, Result};
 use humanoidpano::Isometry3;
-use humanoidpano::calib::export::{self, Extrinsic};
 use humanoidpano::calib::pairs::{PairSolveOptions, PointPair, solve_pairs};
-use humanoidpano::calib::scenario::miscalibrate;
 use humanoidpano::calib::{RefineOptions, error_deg_m};
-use humanoidpano::synth::{SynthConfig, World};
+use pipeline::calib::files::{self, Extrinsic};
+use pipeline::calib::{evenly_spaced, refine_recording, write_corrected_copy};
 use rand::{Rng as _, SeedableRng as _};
-use recording::calib_export::{evenly_spaced, refine_recording, truth_pano_from_lidar, write_corrected_copy};
 use recording::file::Recording;
 use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
-use recording::synth::{RecordOptions, record};
+use synthetic::calib_scenario::miscalibrate;
+use synthetic::{RecordOptions, SynthConfig, World, record, truth_pano_from_lidar};
 
 /// Writes a short synthetic walk whose recorded extrinsic is exactly `rotation_deg` / `translation_m` off.
 fn miscalibrated_recording(
@@ -49,7 +48,7 @@ struct Opened {
 fn open(path: &Path) -> Result<Opened> {
     let rec = Recording::open(path)?;
     let topics = Topics::default();
-    let index = FrameIndex::build(&rec, &topics, 50_000_000)?;
+    let index = FrameIndex::build(&rec, &topics, recording::frames::PAIRING_TOLERANCE_NS)?;
     let tf = load_transforms(&rec, &topics)?;
     let recorded = load_frame(&rec, &index, 0, &tf)?.pano_from_lidar.context("recorded extrinsic")?;
     Ok(Opened { rec, index, tf, recorded })
@@ -147,14 +146,13 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
         let (deg, m) = error_deg_m(a, &estimate);
         deg < 1e-9 && m < 1e-12
     };
-    assert!(close(&export::from_json(&export::to_json(&e, None))?.parent_from_child));
-    assert!(close(&export::from_urdf_joint(&export::to_urdf_joint(&e))?.parent_from_child));
+    assert!(close(&files::from_json(&files::to_json(&e, None))?.parent_from_child));
+    assert!(close(&files::from_urdf_joint(&files::to_urdf_joint(&e))?.parent_from_child));
     assert!(close(
-        &export::from_static_transform_publisher(&export::to_static_transform_publisher(&e))?
-            .parent_from_child
+        &files::from_static_transform_publisher(&files::to_static_transform_publisher(&e))?.parent_from_child
     ));
-    let koide = serde_json::json!({"results": {"T_lidar_camera": export::koide3_t_lidar_camera(&estimate)}});
-    assert!(close(&export::from_json(&koide.to_string())?.parent_from_child));
+    let koide = serde_json::json!({"results": {"T_lidar_camera": files::koide3_t_lidar_camera(&estimate)}});
+    assert!(close(&files::from_json(&koide.to_string())?.parent_from_child));
 
     let output = dir.path().join("out.mcap");
     let (_, correction) = write_corrected_copy(

@@ -3,12 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use glam::{DQuat, DVec3};
+use glam::{DQuat, DVec3, Vec3};
 use recording::{
-    msgs::{
-        CompressedImage, FieldType, Header, LivoxCustomMsg, LivoxPoint, PointCloud2, PointField, TfMessage,
-        TransformStamped,
-    },
+    msgs::{CompressedImage, Header, LivoxCustomMsg, LivoxPoint, TfMessage, TransformStamped},
+    pointcloud::{LIVOX_LAYOUT, livox_point_bytes},
     writer::RecordingWriter,
 };
 
@@ -123,39 +121,17 @@ pub fn write_livox_insta360(path: &Path) -> anyhow::Result<()> {
         writer.write("/pano/image/compressed", &image, stamp)?;
 
         let lidar_stamp = stamp + LIDAR_DELAY_NS;
-        let mut data = Vec::with_capacity(POINTS as usize * 26);
+        let mut data = Vec::with_capacity(POINTS as usize * LIVOX_LAYOUT.point_step as usize);
         let mut custom = Vec::with_capacity(POINTS as usize);
         for i in 0..POINTS {
             let (x, y, z, reflectivity, tag, line, offset_ns) = point(frame, i);
-            for v in [x, y, z, reflectivity as f32] {
-                data.extend_from_slice(&v.to_le_bytes());
-            }
-            data.extend_from_slice(&[tag, line]);
-            data.extend_from_slice(&((lidar_stamp + offset_ns as u64) as f64).to_le_bytes());
+            let timestamp_ns = (lidar_stamp + offset_ns as u64) as f64;
+            let packed = livox_point_bytes(Vec3::new(x, y, z), reflectivity as f32, tag, line, timestamp_ns);
+            data.extend_from_slice(&packed);
             custom.push(LivoxPoint { offset_time: offset_ns, x, y, z, reflectivity, tag, line });
         }
-        let field =
-            |name: &str, offset, datatype| PointField { name: name.into(), offset, datatype, count: 1 };
-        let cloud = PointCloud2 {
-            header: Header { stamp_ns: lidar_stamp, frame_id: "livox_frame".into() },
-            height: 1,
-            width: POINTS,
-            fields: vec![
-                field("x", 0, FieldType::F32),
-                field("y", 4, FieldType::F32),
-                field("z", 8, FieldType::F32),
-                field("intensity", 12, FieldType::F32),
-                field("tag", 16, FieldType::U8),
-                field("line", 17, FieldType::U8),
-                field("timestamp", 18, FieldType::F64),
-            ],
-            is_bigendian: false,
-            point_step: 26,
-            row_step: POINTS * 26,
-            data: &data,
-            is_dense: true,
-            pose: Default::default(),
-        };
+        let cloud =
+            LIVOX_LAYOUT.cloud(Header { stamp_ns: lidar_stamp, frame_id: "livox_frame".into() }, &data);
         writer.write("/livox/lidar", &cloud, lidar_stamp)?;
         let custom = LivoxCustomMsg {
             header: Header { stamp_ns: lidar_stamp, frame_id: "livox_frame".into() },

@@ -310,7 +310,9 @@ mod livox_insta360_fixture {
         }
 
         // Image size and frames.
-        let index = FrameIndex::build(&recording, &Topics::default(), 50_000_000).unwrap();
+        let index =
+            FrameIndex::build(&recording, &Topics::default(), recording::frames::PAIRING_TOLERANCE_NS)
+                .unwrap();
         assert_eq!(index.len(), FRAMES as usize);
         assert_eq!(index.entries[1].lidar.unwrap().offset_ns, LIDAR_DELAY_NS as i64);
         let tf = frames::load_transforms(&recording, &Topics::default()).unwrap();

@@ -60,7 +60,7 @@ fn lidar_points(frame: u64) -> Vec<[f32; 3]> {
 
 /// Writes 4 frames at 10 Hz: PNG panorama, Livox scan, BEV ground truth and prediction (cell 5 wrong,
 /// cell 0 unobserved) and an SDA trace with one query of 2 heads x 1 point.
-fn write_recording(path: &Path) -> anyhow::Result<Vec<Vec<u8>>> {
+pub(crate) fn write_recording(path: &Path) -> anyhow::Result<Vec<Vec<u8>>> {
     let mut writer = RecordingWriter::create(path)?;
     let static_tf = TfMessage {
         transforms: vec![
@@ -149,7 +149,7 @@ fn write_recording(path: &Path) -> anyhow::Result<Vec<Vec<u8>>> {
 }
 
 /// Every chunk of an `.rrd`, decoded by Rerun's own decoder.
-fn read_chunks(path: &Path) -> anyhow::Result<Vec<Chunk>> {
+pub(crate) fn read_chunks(path: &Path) -> anyhow::Result<Vec<Chunk>> {
     let file = std::fs::File::open(path).with_context(|| path.display().to_string())?;
     let decoder = rerun_export::re_log_encoding::DecoderApp::decode_eager(BufReader::new(file))?;
     let mut chunks = Vec::new();
@@ -162,7 +162,7 @@ fn read_chunks(path: &Path) -> anyhow::Result<Vec<Chunk>> {
 }
 
 /// The rows of `entity` that carry `component`: (frame number, or None when static; the values).
-fn rows<C: Component + Clone>(
+pub(crate) fn rows<C: Component + Clone>(
     chunks: &[Chunk],
     entity: &str,
     component: rerun::ComponentIdentifier,
@@ -180,7 +180,7 @@ fn rows<C: Component + Clone>(
     out
 }
 
-fn export_all(
+pub(crate) fn export_all(
     input: &Path,
     out: &Path,
     options: &ExportOptions,

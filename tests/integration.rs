@@ -4,6 +4,7 @@
 
 mod bad_input;
 mod calib;
+mod colours;
 mod container;
 mod export;
 mod model;

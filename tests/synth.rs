@@ -9,11 +9,12 @@ use anyhow::{Context as _, Result, ensure};
 use glam::DVec3;
 use humanoidpano::Isometry3;
 use humanoidpano::bev::BevGrid;
-use humanoidpano::synth::raycast::Ray;
-use humanoidpano::synth::{BevSpec, SynthConfig, World};
 use recording::msgs::decode::{Decoded, decode_message};
 use recording::msgs::types::{BevMap, PointCloud2, TfMessage};
-use recording::synth::{self as rec, RecordOptions};
+use synthetic::recorder::{self as rec, RecordOptions};
+use synthetic::truth::{TRUTH_METADATA, isometry_from_json};
+use synthetic::world::raycast::Ray;
+use synthetic::{BevSpec, SynthConfig, World};
 
 const SEED: u64 = 11;
 
@@ -157,8 +158,8 @@ fn every_topic_decodes_at_its_rate() -> Result<()> {
     ensure!(on(&all, rec::TF_TOPIC).len() == 101, "{} /tf messages", on(&all, rec::TF_TOPIC).len());
     ensure!(on(&all, rec::TRUTH_TF_TOPIC).is_empty(), "no drift truth without --drift-deg");
     ensure!(all.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns), "log times ascend");
-    ensure!(all[0].log_time_ns == humanoidpano::synth::EPOCH_NS);
-    let truth = &metadata[rec::TRUTH_METADATA];
+    ensure!(all[0].log_time_ns == synthetic::EPOCH_NS);
+    let truth = &metadata[TRUTH_METADATA];
     ensure!(truth["miscalibrated"] == "false");
     ensure!(metadata.contains_key(rec::SYNTH_METADATA));
     Ok(())
@@ -176,12 +177,9 @@ fn miscalibration_changes_only_the_recorded_extrinsic() -> Result<()> {
             ensure!(a.data == b.data, "{} differs", a.topic);
         }
     }
-    let true_pano_from_lidar = rec::isometry_from_json(&clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"])?;
-    ensure!(
-        clean_meta[rec::TRUTH_METADATA]["pano_from_lidar"]
-            == mis_meta[rec::TRUTH_METADATA]["pano_from_lidar"]
-    );
-    ensure!(mis_meta[rec::TRUTH_METADATA]["miscalibrated"] == "true");
+    let true_pano_from_lidar = isometry_from_json(&clean_meta[TRUTH_METADATA]["pano_from_lidar"])?;
+    ensure!(clean_meta[TRUTH_METADATA]["pano_from_lidar"] == mis_meta[TRUTH_METADATA]["pano_from_lidar"]);
+    ensure!(mis_meta[TRUTH_METADATA]["miscalibrated"] == "true");
     // Clean: /tf_static gives the truth. Miscalibrated: the error times the truth; the camera mount is unchanged.
     let (base_from_pano, base_from_lidar) = tf_static(&clean)?;
     let recorded = base_from_pano.inverse() * base_from_lidar;
@@ -409,7 +407,7 @@ fn the_walk_looks_like_a_humanoid() -> Result<()> {
     let (mut lo, mut hi, mut tilt) = (f64::MAX, f64::MIN, 0.0f64);
     let step = 10_000_000;
     for k in 0..600u64 {
-        let pano = w.odom_from_pano(humanoidpano::synth::EPOCH_NS + k * step);
+        let pano = w.odom_from_pano(synthetic::EPOCH_NS + k * step);
         lo = lo.min(pano.translation.z);
         hi = hi.max(pano.translation.z);
         let (_, pitch, roll) = pano.yaw_pitch_roll();
@@ -417,12 +415,12 @@ fn the_walk_looks_like_a_humanoid() -> Result<()> {
     }
     ensure!(lo > 1.42 && hi < 1.58 && hi - lo > 0.02, "head height {lo}..{hi}");
     ensure!(tilt > 1.0 && tilt < 8.0, "sway {tilt} deg");
-    let a = w.odom_from_base(humanoidpano::synth::EPOCH_NS).translation;
-    let b = w.odom_from_base(humanoidpano::synth::EPOCH_NS + 5_000_000_000).translation;
+    let a = w.odom_from_base(synthetic::EPOCH_NS).translation;
+    let b = w.odom_from_base(synthetic::EPOCH_NS + 5_000_000_000).translation;
     let mut path = 0.0;
     for k in 0..500u64 {
-        let p = w.odom_from_base(humanoidpano::synth::EPOCH_NS + k * step).translation.truncate();
-        let q = w.odom_from_base(humanoidpano::synth::EPOCH_NS + (k + 1) * step).translation.truncate();
+        let p = w.odom_from_base(synthetic::EPOCH_NS + k * step).translation.truncate();
+        let q = w.odom_from_base(synthetic::EPOCH_NS + (k + 1) * step).translation.truncate();
         path += p.distance(q);
     }
     ensure!((4.3..6.0).contains(&path), "walked {path} m in 5 s");
@@ -451,21 +449,21 @@ fn drift_is_recorded_per_frame() -> Result<()> {
     ensure!(angle_deg(&truth[0], &first) < 1e-6, "/tf_static holds the first frame's extrinsic");
     let largest = truth.iter().map(|t| angle_deg(t, &first)).fold(0.0, f64::max);
     ensure!(largest > 0.2 && largest < 3.5, "drift {largest} deg");
-    ensure!(metadata[rec::TRUTH_METADATA]["drift_topic"] == rec::TRUTH_TF_TOPIC);
+    ensure!(metadata[TRUTH_METADATA]["drift_topic"] == rec::TRUTH_TF_TOPIC);
     Ok(())
 }
 
 /// The world a synthetic recording was made from, rebuilt from its `hpano.synth` and `hpano.truth` metadata.
 fn world_of(recording: &recording::file::Recording) -> Result<World> {
     let synth = recording.metadata_named(rec::SYNTH_METADATA).context("hpano.synth metadata")?;
-    let truth = recording.metadata_named(rec::TRUTH_METADATA).context("hpano.truth metadata")?;
+    let truth = recording.metadata_named(TRUTH_METADATA).context("hpano.truth metadata")?;
     let get = |key: &str| synth.get(key).with_context(|| format!("hpano.synth {key}"));
     let config = SynthConfig {
         seed: get("seed")?.parse()?,
         duration_s: get("seconds")?.parse()?,
         frame_rate_hz: get("frame_rate_hz")?.parse()?,
         drift_deg: truth.get("drift_deg").context("hpano.truth drift_deg")?.parse()?,
-        lidar: humanoidpano::synth::Mid360 {
+        lidar: synthetic::Mid360 {
             points_per_second: get("lidar_points_per_second")?.parse()?,
             ..Default::default()
         },
@@ -534,9 +532,7 @@ fn sample_logs_decode_completely() -> Result<()> {
             count(rec::TF_STATIC_TOPIC) == 1 && count(rec::TF_TOPIC) >= 10 * frames_n,
             "{name}: {counts:?}"
         );
-        ensure!(
-            recording.metadata_named(rec::TRUTH_METADATA).is_some_and(|t| t.contains_key("pano_from_lidar"))
-        );
+        ensure!(recording.metadata_named(TRUTH_METADATA).is_some_and(|t| t.contains_key("pano_from_lidar")));
 
         let world = world_of(&recording)?;
         ensure!(world.frame_count() == frames_n, "{name}: metadata describe {} frames", world.frame_count());

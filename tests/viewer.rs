@@ -71,7 +71,7 @@ fn sample_walk_frame(name: &str, k: usize) -> anyhow::Result<(Recording, FrameIn
     let path = repo_root().join("sample_logs").join(name);
     let recording = Recording::open(&path).with_context(|| format!("open {}", path.display()))?;
     let topics = Topics::default();
-    let index = FrameIndex::build(&recording, &topics, 50_000_000)?;
+    let index = FrameIndex::build(&recording, &topics, frames::PAIRING_TOLERANCE_NS)?;
     let tf = frames::load_transforms(&recording, &topics)?;
     let frame = frames::load_frame(&recording, &index, k, &tf)?;
     anyhow::ensure!(frame.scan.is_some() && frame.pano_from_lidar.is_some(), "{name} frame {k} has a scan");
@@ -126,7 +126,7 @@ fn walk_frame() -> anyhow::Result<Fixture> {
         &info.message_encoding,
         &raw.data,
     )
-    .map_err(|e| e.to_string());
+    .map_err(std::sync::Arc::new);
     let info = RecordingInfo {
         name: "walk_clean.mcap".into(),
         topics,
@@ -149,19 +149,25 @@ struct State {
     textures: TextureCache,
 }
 
+/// What a plugin of a test window is handed: the fixture's frame, timeline and recording.
+fn context<'a>(
+    fixture: &'a mut Fixture,
+    selection: &'a mut Selection,
+    textures: &'a mut TextureCache,
+) -> ViewerContext<'a> {
+    ViewerContext {
+        frame: Some(&fixture.frame),
+        timeline: &mut fixture.timeline,
+        selection,
+        recording: &fixture.info,
+        textures,
+    }
+}
+
 fn draw(ui: &mut egui::Ui, state: &mut State) {
     let State { plugins, fixture, selection, textures } = state;
     for plugin in plugins.iter_mut() {
-        ui.push_id(plugin.id(), |ui| {
-            let mut ctx = ViewerContext {
-                frame: Some(&fixture.frame),
-                timeline: &mut fixture.timeline,
-                selection,
-                recording: &fixture.info,
-                textures,
-            };
-            plugin.ui(ui, &mut ctx);
-        });
+        ui.push_id(plugin.id(), |ui| plugin.ui(ui, &mut context(fixture, selection, textures)));
     }
 }
 
@@ -215,14 +221,7 @@ fn draw_click(ui: &mut egui::Ui, state: &mut ClickState) {
         let height = if k == 0 { 250.0 } else { ui.available_height() };
         ui.allocate_ui(egui::vec2(ui.available_width(), height), |ui| {
             ui.set_min_height(height);
-            let mut ctx = ViewerContext {
-                frame: Some(&fixture.frame),
-                timeline: &mut fixture.timeline,
-                selection,
-                recording: &fixture.info,
-                textures,
-            };
-            plugin.ui(ui, &mut ctx);
+            plugin.ui(ui, &mut context(fixture, selection, textures));
         });
     }
 }

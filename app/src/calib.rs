@@ -1,17 +1,20 @@
 //! `hpano calib`: the automatic camera-LiDAR refinement, headless, and the export files.
-//! Parses options, loads frames through `recording::calib_export`, reports; the math is `humanoidpano::calib`.
+//! Parses options, runs `pipeline::calib` over the recording, reports; the math is `humanoidpano::calib`.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use humanoidpano::Isometry3;
-use humanoidpano::calib::export::{self, Extrinsic};
 use humanoidpano::calib::{RefineOptions, RefineResult, error_deg_m};
-use recording::calib_export::{evenly_spaced, refine_recording, truth_pano_from_lidar, write_corrected_copy};
-use recording::file::Recording;
-use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
+use pipeline::calib::files::{self, Extrinsic};
+use pipeline::calib::{
+    RecordedExtrinsic, evenly_spaced, recorded_extrinsic, refine_recording, write_corrected_copy,
+};
+use pipeline::source::Source;
+use recording::frames::Topics;
 use serde_json::json;
+use synthetic::truth_pano_from_lidar;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibArgs {
@@ -42,14 +45,12 @@ pub struct CalibArgs {
     #[arg(long)]
     pub write_mcap: Option<PathBuf>,
     /// Fixed frame of the robot's motion in /tf, used to de-skew scans.
-    #[arg(long, default_value = "odom")]
+    #[arg(long, default_value = pipeline::calib::ODOM_FRAME)]
     pub odom_frame: String,
 }
 
 fn run_refinement(
-    rec: &Recording,
-    index: &FrameIndex,
-    tf: &recording::tf::TfBuffer,
+    source: &Source,
     indices: &[usize],
     init: &Isometry3,
     args: &CalibArgs,
@@ -57,8 +58,15 @@ fn run_refinement(
     let options =
         RefineOptions { max_width: args.max_width, translation: !args.rotation_only, ..Default::default() };
     let bar = crate::progress::bar(1, "calib");
-    let result =
-        refine_recording(rec, index, tf, indices, init, &options, &args.odom_frame, &mut |pass, p| {
+    let result = refine_recording(
+        &source.recording,
+        &source.frames,
+        &source.tf,
+        indices,
+        init,
+        &options,
+        &args.odom_frame,
+        &mut |pass, p| {
             bar.set_length(p.evaluation_budget as u64 * 2);
             bar.set_position((pass * p.evaluation_budget + p.evaluation.min(p.evaluation_budget)) as u64);
             bar.set_message(format!(
@@ -70,8 +78,9 @@ fn run_refinement(
                 p.best_cost
             ));
             true
-        })
-        .context("refining")?;
+        },
+    )
+    .context("refining")?;
     bar.finish_and_clear();
     Ok(result)
 }
@@ -92,34 +101,26 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     if !(64..=16384).contains(&args.max_width) {
         bail!("--max-width {}: must be within 64..=16384", args.max_width);
     }
-    let rec = Recording::open(&args.file).with_context(|| format!("opening {}", args.file.display()))?;
-    let topics = Topics::default();
-    let index = FrameIndex::build(&rec, &topics, 50_000_000).context("pairing panoramas with scans")?;
-    if index.is_empty() {
+    let source = Source::open(&args.file)?;
+    if source.frames.is_empty() {
         bail!("{} has no panorama frames", args.file.display());
     }
-    let tf = load_transforms(&rec, &topics).context("reading /tf and /tf_static")?;
-    let indices = evenly_spaced(index.len(), args.frames);
-    // The frame names and the recorded extrinsic come from the first frame with a scan.
-    let first = indices
-        .iter()
-        .find_map(|&i| load_frame(&rec, &index, i, &tf).ok().filter(|f| f.scan.is_some()))
-        .context("no frame with a LiDAR scan")?;
-    let pano_frame = first.pano_frame().to_owned();
-    let lidar_frame = first.scan.as_ref().map(|s| s.frame_id.clone()).unwrap_or_else(|| "livox_frame".into());
-    let recorded = first.pano_from_lidar;
+    let topics = Topics::default();
+    let indices = evenly_spaced(source.frames.len(), args.frames);
+    let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
+        recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
     let init = match &args.init {
         Some(path) => {
             let text =
                 std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            export::from_json(&text).with_context(|| format!("parsing {}", path.display()))?.parent_from_child
+            files::from_json(&text).with_context(|| format!("parsing {}", path.display()))?.parent_from_child
         }
         None => recorded.with_context(|| {
             format!("no {pano_frame}_from_{lidar_frame} in /tf_static (give --init calib.json)")
         })?,
     };
     let started = Instant::now();
-    let (result, evaluations) = run_refinement(&rec, &index, &tf, &indices, &init, &args)?;
+    let (result, evaluations) = run_refinement(&source, &indices, &init, &args)?;
     let seconds = started.elapsed().as_secs_f64();
     let estimate = result.pano_from_lidar;
     let extrinsic = Extrinsic {
@@ -127,7 +128,7 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         child_frame: lidar_frame.clone(),
         parent_from_child: estimate,
     };
-    let truth = truth_pano_from_lidar(&rec).transpose().context("reading hpano.truth")?;
+    let truth = truth_pano_from_lidar(&source.recording).transpose().context("reading hpano.truth")?;
     let truth_errors = truth.map(|t| {
         let (d0, m0) = error_deg_m(&init, &t);
         let (d1, m1) = error_deg_m(&estimate, &t);
@@ -143,12 +144,12 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             "initial_edge": result.initial_terms.edge, "final_edge": result.final_terms.edge,
         },
     });
-    let document = export::to_json(&extrinsic, Some(&extra));
+    let document = files::to_json(&extrinsic, Some(&extra));
     if let Some(path) = &args.write_json {
         std::fs::write(path, &document).with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(path) = &args.write_urdf {
-        std::fs::write(path, export::to_urdf_joint(&extrinsic))
+        std::fs::write(path, files::to_urdf_joint(&extrinsic))
             .with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(path) = &args.write_mcap {
@@ -161,7 +162,7 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         doc["seconds"] = json!(seconds);
         doc["evaluations"] = json!(evaluations);
         doc["levels"] = serde_json::to_value(&result.levels)?;
-        doc["static_transform_publisher"] = json!(export::to_static_transform_publisher(&extrinsic));
+        doc["static_transform_publisher"] = json!(files::to_static_transform_publisher(&extrinsic));
         if let Some(e) = truth_errors {
             doc["truth_error"] = e;
         }
@@ -195,6 +196,6 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             100.0 * e["final_m"].as_f64().unwrap_or(f64::NAN)
         );
     }
-    println!("  {}", export::to_static_transform_publisher(&extrinsic));
+    println!("  {}", files::to_static_transform_publisher(&extrinsic));
     Ok(())
 }

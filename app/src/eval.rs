@@ -1,21 +1,17 @@
 //! `hpano eval`: Acc, mRecall, mPrecision, mIoU and per-class IoU of a model (or a trivial baseline) on
 //! recordings with ground truth, optionally under pitch/roll noise, printed as the paper's tables or JSON.
+//! Parses and prints; the scoring is `pipeline::eval`.
 
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
-use humanoidpano::bev::BevLabels;
-use humanoidpano::classes::{CLASSES, NUM_CLASSES};
-use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
-use humanoidpano::model::candle_core::{Device, Tensor};
-use humanoidpano::model::input::{PreparedFrame, prepare_frame};
-use humanoidpano::model::train::predict_adjusted;
+use humanoidpano::classes::CLASSES;
+use humanoidpano::metrics::Metrics;
 use humanoidpano::model::weights::Weights;
-use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rotation};
-use recording::frames::load_frame;
+use pipeline::eval::{EvalOptions, Evaluation, MeasuredSplit, evaluate};
 
 use crate::progress;
-use crate::train::{LogitAdjust, frame_gravity, frame_inputs, frame_labels, open};
+use crate::train::LogitAdjust;
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -45,12 +41,12 @@ pub struct EvalArgs {
     pub exclude_void: bool,
 }
 
-fn parse_noise(s: &str) -> Result<(f64, f64), String> {
-    let (a, b) = s.split_once(',').ok_or_else(|| format!("expected PITCH_DEG,ROLL_DEG, got {s:?}"))?;
-    let p: f64 = a.trim().parse().map_err(|e| format!("pitch {a:?}: {e}"))?;
-    let r: f64 = b.trim().parse().map_err(|e| format!("roll {b:?}: {e}"))?;
+fn parse_noise(s: &str) -> Result<(f64, f64)> {
+    let (a, b) = s.split_once(',').with_context(|| format!("expected PITCH_DEG,ROLL_DEG, got {s:?}"))?;
+    let p: f64 = a.trim().parse().map_err(|e| anyhow::anyhow!("pitch {a:?}: {e}"))?;
+    let r: f64 = b.trim().parse().map_err(|e| anyhow::anyhow!("roll {b:?}: {e}"))?;
     if !(p.is_finite() && r.is_finite() && p.abs() <= 90.0 && r.abs() <= 90.0) {
-        return Err(format!("noise angles must be within +-90 deg, got {p}, {r}"));
+        bail!("noise angles must be within +-90 deg, got {p}, {r}");
     }
     Ok((p, r))
 }
@@ -66,51 +62,22 @@ struct Report<'a> {
     measured: Option<MeasuredSplit>,
 }
 
-/// How the scored (ground-truth observed) cells split into measured cells, which a depth (LiDAR) point
-/// falls in, and the rest, which only a ground query (or, without them, the decoder's neighbourhood)
-/// covers; accuracy on each.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
-struct MeasuredSplit {
-    scored_cells: u64,
-    measured_cells: u64,
-    correct_measured: u64,
-    correct_other: u64,
-}
-
-impl MeasuredSplit {
-    fn add(&mut self, gt: &[u8], observed: &[bool], pred: &[u8], measured_mask: &[u8]) {
-        for (((&g, &o), &p), &q) in gt.iter().zip(observed).zip(pred).zip(measured_mask) {
-            if !o {
-                continue;
-            }
-            self.scored_cells += 1;
-            let hit = u64::from(g == p);
-            if q != 0 {
-                self.measured_cells += 1;
-                self.correct_measured += hit;
-            } else {
-                self.correct_other += hit;
-            }
-        }
-    }
-
-    fn line(&self) -> String {
-        let ratio = |a: u64, b: u64| {
-            if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) }
-        };
-        format!(
-            "Measured cells: {} of the {} scored cells ({}) hold a depth point; Acc {} on those, {} on the rest",
-            self.measured_cells,
-            self.scored_cells,
-            ratio(self.measured_cells, self.scored_cells),
-            ratio(self.correct_measured, self.measured_cells),
-            ratio(self.correct_other, self.scored_cells - self.measured_cells),
-        )
-    }
+/// One line on how the scored cells split into measured ones and the rest.
+fn measured_line(split: &MeasuredSplit) -> String {
+    let ratio = |a: u64, b: u64| {
+        if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) }
+    };
+    format!(
+        "Measured cells: {} of the {} scored cells ({}) hold a depth point; Acc {} on those, {} on the rest",
+        split.measured_cells,
+        split.scored_cells,
+        ratio(split.measured_cells, split.scored_cells),
+        ratio(split.correct_measured, split.measured_cells),
+        ratio(split.correct_other, split.scored_cells - split.measured_cells),
+    )
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
-    let device = Device::Cpu;
     let weights = match &args.weights {
         Some(p) => Some(Weights::load(p).with_context(|| format!("loading {}", p.display()))?),
         None => None,
@@ -127,58 +94,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if !args.baseline && model.is_none() {
         bail!("--weights is required unless --baseline");
     }
-    let rotation = args.noise.map(|(p, r)| sphere_rotation(p.to_radians(), r.to_radians(), 0.0));
-    let mut cm = ConfusionMatrix::new(NUM_CLASSES)?;
-    let mut gts: Vec<BevLabels> = Vec::new();
-    let mut frames = 0usize;
-    let mut coverage = MeasuredSplit::default();
-    for path in &args.files {
-        let (rec, index, tf) = open(path)?;
-        let picked: Vec<usize> = (0..index.len()).step_by(args.frame_stride.max(1)).collect();
-        let bar = progress::bar(picked.len() as u64, "eval");
-        for i in picked {
-            bar.inc(1);
-            let frame =
-                load_frame(&rec, &index, i, &tf).with_context(|| format!("{} frame {i}", path.display()))?;
-            let Some(map) = &frame.bev_gt else { continue };
-            let gt = frame_labels(map, &cfg)?;
-            frames += 1;
-            let Some(model) = &model else {
-                gts.push(gt);
-                continue;
-            };
-            let (mut pano, mut depth) = frame_inputs(&frame, &cfg)?;
-            if let Some(r) = rotation {
-                pano = rotate_f32(&pano, r);
-                depth = rotate_depth(&depth, r, DepthResampling::Splat);
-            }
-            // The noise is an unknown camera rotation: the model keeps the recorded gravity.
-            let (pano_from_bev, camera_height_m) = frame_gravity(&frame, &tf);
-            let PreparedFrame { image, queries } =
-                prepare_frame(&cfg, &pano, &depth, &pano_from_bev, camera_height_m, &device)?;
-            let out =
-                model.forward(&Tensor::stack(&[image], 0)?, &[queries.to_query_set(&device)?], false)?;
-            let (pred, _) = predict_adjusted(&out.logits, adjustment.as_deref())?;
-            cm.add_slices(&gt.labels, &pred[0], Some(&gt.observed))?;
-            coverage.add(&gt.labels, &gt.observed, &pred[0], &queries.mask());
-        }
-        bar.finish_and_clear();
-    }
-    if frames == 0 {
-        bail!("no frame with ground truth in {:?}", args.files);
-    }
+    let options = EvalOptions {
+        noise_deg: args.noise,
+        frame_stride: args.frame_stride,
+        adjustment: adjustment.as_deref(),
+        exclude_void: args.exclude_void,
+    };
+    let mut bars = progress::FileBars::new("eval");
+    let Evaluation { frames, metrics, measured } =
+        evaluate(&args.files, &cfg, model.as_ref(), &options, &mut |p| bars.show(p))?;
     let method = if model.is_some() { cfg.name.clone() } else { "majority baseline".to_string() };
-    if model.is_none() {
-        let mut counts = [0u64; NUM_CLASSES];
-        for gt in &gts {
-            gt.add_class_counts(&mut counts);
-        }
-        let majority = (0..NUM_CLASSES).max_by_key(|&k| counts[k]).unwrap_or(0) as u8;
-        for gt in &gts {
-            cm.add_slices(&gt.labels, &vec![majority; gt.labels.len()], Some(&gt.observed))?;
-        }
-    }
-    let metrics = cm.metrics(MetricOptions { exclude_void: args.exclude_void });
     if args.json {
         let report = Report {
             method,
@@ -186,15 +111,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
             noise_deg: args.noise,
             metrics: &metrics,
             class_names: CLASSES.iter().map(|c| c.name).collect(),
-            measured: model.is_some().then_some(coverage),
+            measured,
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
     print_tables(&method, frames, args.noise, &metrics);
-    if model.is_some() {
+    if let Some(split) = &measured {
         println!();
-        println!("{}", coverage.line());
+        println!("{}", measured_line(split));
     }
     Ok(())
 }
@@ -232,17 +157,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn measured_split_divides_the_scored_cells() {
-        let mut c = MeasuredSplit::default();
-        // Cells: scored & measured & right, scored & measured & wrong, scored & unmeasured & right,
-        // unscored (ignored), scored & unmeasured & wrong.
-        c.add(&[1, 2, 3, 4, 5], &[true, true, true, false, true], &[1, 0, 3, 4, 0], &[1, 1, 0, 1, 0]);
-        assert_eq!((c.scored_cells, c.measured_cells, c.correct_measured, c.correct_other), (4, 2, 1, 1));
+    fn the_measured_line_gives_both_accuracies() {
+        let c = MeasuredSplit { scored_cells: 4, measured_cells: 2, correct_measured: 1, correct_other: 1 };
         assert_eq!(
-            c.line(),
+            measured_line(&c),
             "Measured cells: 2 of the 4 scored cells (50.0 %) hold a depth point; Acc 50.0 % on those, 50.0 % \
              on the rest"
         );
-        assert!(MeasuredSplit::default().line().contains("(-)"));
+        assert!(measured_line(&MeasuredSplit::default()).contains("(-)"));
     }
 }

@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context as _, bail};
+use pipeline::jobs::JobError;
 use recording::file::Recording;
-use rerun_export::{Error, ExportJob, ExportOptions, ExportSummary};
+use rerun_export::{ExportJob, ExportOptions, ExportSummary};
 
 #[derive(Debug, clap::Args)]
 pub struct ExportArgs {
@@ -101,8 +102,15 @@ pub struct ExportDialog {
     target: Option<String>,
     every: usize,
     job: Option<ExportJob>,
-    /// The last result: the summary line, or the error.
-    outcome: Option<Result<String, String>>,
+    /// The last result, as painted.
+    outcome: Option<Outcome>,
+}
+
+/// How the last export ended: the summary line, or why it failed.
+#[derive(Debug)]
+enum Outcome {
+    Written(String),
+    Failed(String),
 }
 
 impl ExportDialog {
@@ -126,13 +134,17 @@ impl ExportDialog {
 
     /// The dialog window (call every frame).
     pub fn show(&mut self, ctx: &egui::Context) {
-        if let Some(job) = &mut self.job
-            && let Some(result) = job.try_finish()
+        let state = self.job.as_ref().map(|job| job.status().snapshot());
+        if let Some(state) = state
+            && let Some(finished) = state.finished
         {
-            self.outcome = Some(match result {
-                Ok(summary) => Ok(describe(&summary)),
-                Err(Error::Cancelled) => Err("cancelled; nothing was written".into()),
-                Err(err) => Err(err.to_string()),
+            self.outcome = Some(match (finished, state.value) {
+                (Ok(()), Some(summary)) => Outcome::Written(describe(&summary)),
+                (Ok(()), None) => Outcome::Failed("the export ended without a summary".into()),
+                (Err(JobError::Cancelled { .. }), _) => {
+                    Outcome::Failed("cancelled; nothing was written".into())
+                }
+                (Err(err), _) => Outcome::Failed(err.to_string()),
             });
             self.job = None;
             self.target = None;
@@ -144,12 +156,12 @@ impl ExportDialog {
         let mut close = false;
         egui::Window::new("Export to Rerun").collapsible(false).open(&mut open).show(ctx, |ui| {
             if let Some(job) = &self.job {
-                let (done, total) = job.progress();
-                let fraction = if total > 0 { done as f32 / total as f32 } else { 0.0 };
+                let status = job.status();
+                let state = status.snapshot();
                 ui.label(job.out().display().to_string());
-                ui.add(egui::ProgressBar::new(fraction).text(format!("{done} / {total} frames")));
-                if ui.add_enabled(!job.is_cancelled(), egui::Button::new("Cancel")).clicked() {
-                    job.cancel();
+                ui.add(egui::ProgressBar::new(state.fraction).text(state.message));
+                if ui.add_enabled(!status.is_cancelled(), egui::Button::new("Cancel")).clicked() {
+                    status.cancel();
                 }
                 ctx.request_repaint_after(std::time::Duration::from_millis(100));
             } else if let (Some(out), Some((_, recording))) = (&mut self.target, &self.recording) {
@@ -167,17 +179,14 @@ impl ExportDialog {
                 });
                 if let Some(path) = start {
                     let options = ExportOptions { every: self.every.max(1), ..ExportOptions::default() };
-                    match ExportJob::spawn_opened(recording.clone(), path, options) {
-                        Ok(job) => self.job = Some(job),
-                        Err(err) => self.outcome = Some(Err(err.to_string())),
-                    }
+                    self.job = Some(ExportJob::spawn_opened(recording.clone(), path, options));
                 }
             }
             match &self.outcome {
-                Some(Ok(line)) => {
+                Some(Outcome::Written(line)) => {
                     ui.label(line);
                 }
-                Some(Err(reason)) => {
+                Some(Outcome::Failed(reason)) => {
                     ui.colored_label(egui::Color32::from_rgb(255, 120, 120), reason);
                 }
                 None => {}
@@ -188,7 +197,7 @@ impl ExportDialog {
         });
         if !open || close {
             if let Some(job) = &self.job {
-                job.cancel();
+                job.status().cancel();
             }
             self.target = None;
             self.outcome = None;

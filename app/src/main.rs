@@ -3,6 +3,8 @@
 //! Each subcommand lives in its own module; this file only parses arguments and dispatches.
 
 #[cfg(not(target_arch = "wasm32"))]
+mod alloc;
+#[cfg(not(target_arch = "wasm32"))]
 mod calib;
 #[cfg(not(target_arch = "wasm32"))]
 mod eval;
@@ -68,7 +70,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     // Model passes (train, infer, eval, the viewer's inspector) reuse freed memory instead of re-faulting it.
-    humanoidpano::model::alloc::keep_freed_memory();
+    alloc::keep_freed_memory();
     let result = match cli.command {
         Command::Info(args) => info::run(args),
         Command::Synth(args) => synth::run(args),

@@ -1,14 +1,13 @@
 //! `hpano synth`: record a synthetic humanoid walk (panorama, Mid-360, /tf, BEV ground truth) to MCAP.
-//! Parses and checks options, shows progress; the world lives in `humanoidpano::synth`, the file in `recording`.
+//! Parses and checks options, shows progress; the world and its recorder live in `synthetic`.
 
 use anyhow::{Context as _, bail};
 use glam::DVec3;
 use humanoidpano::Isometry3;
 use humanoidpano::bev::BevGrid;
-use humanoidpano::synth::{BevSpec, MAX_DURATION_S, Mid360, SynthConfig, World};
-use recording::synth::{MAX_PANO_WIDTH, RecordOptions, record};
+use synthetic::{BevSpec, Mid360, RecordOptions, SynthConfig, World, record};
 
-#[derive(Debug, clap::Args)]
+#[derive(Clone, Debug, clap::Args)]
 pub struct SynthArgs {
     /// Output MCAP file.
     #[arg(long)]
@@ -87,46 +86,62 @@ pub fn parse_miscalibration(text: &str) -> anyhow::Result<Isometry3> {
     ))
 }
 
+impl SynthArgs {
+    /// The command line's defaults (clap's, so they cannot drift from the flags' declarations).
+    fn defaults() -> Self {
+        use clap::{Args as _, FromArgMatches as _};
+        let command = SynthArgs::augment_args(clap::Command::new("synth"));
+        let matches = command.get_matches_from(["synth", "--out", "defaults.mcap"]);
+        SynthArgs::from_arg_matches(&matches).expect("the defaults parse")
+    }
+}
+
+/// The world and recording options of `args`; their ranges are checked where they are defined
+/// ([`SynthConfig::validate`], [`RecordOptions::validate`]). A refusal names the flag: each flag is tried
+/// alone on the defaults, so the first one the validators refuse is the one reported.
 fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
-    if !(args.seconds > 0.0 && args.seconds <= MAX_DURATION_S) {
-        bail!("--seconds {}: must be > 0 and at most {MAX_DURATION_S}", args.seconds);
-    }
-    if args.pano_width < 16 || args.pano_width > MAX_PANO_WIDTH || !args.pano_width.is_multiple_of(2) {
-        bail!("--pano-width {}: must be even and within 16..={MAX_PANO_WIDTH}", args.pano_width);
-    }
-    if args.bev_cells == 0 || args.bev_cells > 4096 {
-        bail!("--bev-cells {}: must be within 1..=4096", args.bev_cells);
-    }
-    if !(args.bev_res >= 0.001 && args.bev_res <= 1.0) {
-        bail!("--bev-res {}: must be within 0.001..=1 m", args.bev_res);
-    }
-    if !(args.drift_deg >= 0.0 && args.drift_deg <= 20.0) {
-        bail!("--drift-deg {}: must be within 0..=20", args.drift_deg);
-    }
-    if !(1_000..=2_000_000).contains(&args.lidar_rate) {
-        bail!("--lidar-rate {}: must be within 1000..=2000000 points/s", args.lidar_rate);
-    }
-    if !(1..=100).contains(&args.jpeg_quality) {
-        bail!("--jpeg-quality {}: must be within 1..=100", args.jpeg_quality);
-    }
     let miscalibration = args.miscalibrate.as_deref().map(parse_miscalibration).transpose()?;
-    let config = SynthConfig {
-        seed: args.seed,
-        duration_s: args.seconds,
-        drift_deg: args.drift_deg,
-        lidar: Mid360 { points_per_second: args.lidar_rate, ..Mid360::default() },
+    let world = |a: &SynthArgs| SynthConfig {
+        seed: a.seed,
+        duration_s: a.seconds,
+        drift_deg: a.drift_deg,
+        lidar: Mid360 { points_per_second: a.lidar_rate, ..Mid360::default() },
         bev: BevSpec {
-            grid: BevGrid { rows: args.bev_cells, cols: args.bev_cells, resolution_m: args.bev_res as f32 },
+            grid: BevGrid { rows: a.bev_cells, cols: a.bev_cells, resolution_m: a.bev_res as f32 },
             ..BevSpec::default()
         },
         ..SynthConfig::default()
     };
-    let options = RecordOptions {
-        pano_width: args.pano_width,
-        jpeg_quality: args.jpeg_quality,
-        miscalibration,
+    let recording = |a: &SynthArgs| RecordOptions {
+        pano_width: a.pano_width,
+        jpeg_quality: a.jpeg_quality,
         ..RecordOptions::default()
     };
+    let (config, options) = (world(args), RecordOptions { miscalibration, ..recording(args) });
+    if config.validate().is_ok() && options.validate().is_ok() {
+        return Ok((config, options));
+    }
+    let defaults = SynthArgs::defaults();
+    let flags: [(&str, &dyn Fn(&mut SynthArgs)); 7] = [
+        ("--seconds", &|a| a.seconds = args.seconds),
+        ("--drift-deg", &|a| a.drift_deg = args.drift_deg),
+        ("--lidar-rate", &|a| a.lidar_rate = args.lidar_rate),
+        ("--bev-cells", &|a| a.bev_cells = args.bev_cells),
+        ("--bev-res", &|a| a.bev_res = args.bev_res),
+        ("--pano-width", &|a| a.pano_width = args.pano_width),
+        ("--jpeg-quality", &|a| a.jpeg_quality = args.jpeg_quality),
+    ];
+    for (flag, set) in flags {
+        let mut alone = defaults.clone();
+        set(&mut alone);
+        let refused = world(&alone).validate().map_err(anyhow::Error::from).err();
+        let refused = refused.or_else(|| recording(&alone).validate().map_err(anyhow::Error::from).err());
+        if let Some(err) = refused {
+            bail!("{flag}: {err}");
+        }
+    }
+    options.validate().context("--miscalibrate")?;
+    config.validate().context("checking the world options")?;
     Ok((config, options))
 }
 

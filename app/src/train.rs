@@ -1,26 +1,19 @@
 //! `hpano train`: AdamW on recorded frames (masked cross-entropy, the paper's AUG when asked), checkpoints
-//! and resume; also the frame -> model-sample conversion that `infer` and `eval` share.
+//! and resume; also the `--config` and `--logit-adjust` arguments that `infer` and `eval` share.
+//! Frames become samples in `pipeline::model_io`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
-use humanoidpano::Isometry3;
-use humanoidpano::augment::{AugmentConfig, AugmentParams, TrainingSample, augment};
-use humanoidpano::bev::{BevLabels, bev_from_pano};
-use humanoidpano::equirect::Equirect;
-use humanoidpano::image::{DepthImage, RgbImage};
-use humanoidpano::model::candle_core::{Device, Tensor};
-use humanoidpano::model::input::{GridSpec, PreparedFrame, prepare_frame, resample_labels, resize_rgb};
-use humanoidpano::model::train::{Example, Trainer, TrainerParams, balanced_class_weights, logit_adjustment};
+use humanoidpano::augment::{AugmentConfig, AugmentParams, augment};
+use humanoidpano::model::candle_core::Device;
+use humanoidpano::model::train::{Trainer, TrainerParams, balanced_class_weights, logit_adjustment};
 use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, Weights, load_into_varmap, save_varmap};
 use humanoidpano::model::{ModelConfig, SamplerPadding};
-use humanoidpano::projection::{ProjectionOptions, Projector};
+use pipeline::model_io::{class_counts, load_samples, training_example};
 use rand::seq::SliceRandom as _;
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
-use recording::file::Recording;
-use recording::frames::{Frame, FrameIndex, Topics, load_frame, load_transforms};
-use recording::msgs::BevMap;
 
 use crate::progress;
 
@@ -69,20 +62,6 @@ pub struct TrainArgs {
     pub class_balance: f64,
 }
 
-/// Labelled (observed) cells per class over `samples`.
-pub(crate) fn class_counts(samples: &[TrainingSample], n_classes: usize) -> Vec<u64> {
-    let mut counts = vec![0u64; n_classes];
-    for s in samples {
-        s.bev.add_class_counts(&mut counts);
-    }
-    counts
-}
-
-/// Depth panorama size used for P (the network's D input is downsampled from it).
-pub(crate) fn depth_size(cfg: &ModelConfig) -> (u32, u32) {
-    ((cfg.image_width * 2).min(2048) as u32, (cfg.image_height * 2).min(1024) as u32)
-}
-
 /// A model config from a preset name or a JSON file.
 pub(crate) fn config_from_arg(arg: &str) -> Result<ModelConfig> {
     if let Some(cfg) = ModelConfig::preset(arg) {
@@ -93,41 +72,6 @@ pub(crate) fn config_from_arg(arg: &str) -> Result<ModelConfig> {
     let cfg: ModelConfig = serde_json::from_str(&text).with_context(|| format!("config {arg}"))?;
     cfg.validate().map_err(|e| anyhow::anyhow!("config {arg}: {e}"))?;
     Ok(cfg)
-}
-
-/// The frame's panorama at the model size and its LiDAR depth (empty without scan or extrinsic).
-pub(crate) fn frame_inputs(
-    frame: &Frame,
-    cfg: &ModelConfig,
-) -> Result<(humanoidpano::image::ImageF32, DepthImage)> {
-    let rgb = frame.pano.to_rgb8().context("decoding the panorama")?;
-    let rgb = RgbImage::from_raw(rgb.width, rgb.height, rgb.data)?;
-    let pano = resize_rgb(&rgb, cfg.image_width, cfg.image_height)?;
-    let (dw, dh) = depth_size(cfg);
-    let depth = match (&frame.scan, &frame.pano_from_lidar) {
-        (Some(scan), Some(pano_from_lidar)) => {
-            Projector::new(Equirect::new(dw, dh), *pano_from_lidar, ProjectionOptions::default())?
-                .depth_image(&scan.points)?
-        }
-        _ => DepthImage::new(dw, dh)?,
-    };
-    Ok((pano, depth))
-}
-
-/// `pano_from_bev` of a frame, the camera's tilt against the recorded gravity reference (`map`, else
-/// `odom`, in the tf tree at the panorama stamp; identity when the recording has none, `conventions.md`),
-/// and the camera's height above that frame's z = 0, taken as the floor (None without a reference).
-pub(crate) fn frame_gravity(frame: &Frame, tf: &recording::tf::TfBuffer) -> (Isometry3, Option<f32>) {
-    gravity_at(tf, frame.pano_frame(), frame.pano_stamp_ns)
-}
-
-fn gravity_at(tf: &recording::tf::TfBuffer, pano_frame: &str, stamp_ns: u64) -> (Isometry3, Option<f32>) {
-    ["map", "odom"].iter().find_map(|world| tf.lookup(world, pano_frame, stamp_ns).ok()).map_or(
-        (Isometry3::IDENTITY, None),
-        |world_from_pano| {
-            (bev_from_pano(&world_from_pano).inverse(), Some(world_from_pano.translation.z as f32))
-        },
-    )
 }
 
 /// The `--logit-adjust TAU` of `hpano infer` and `hpano eval`.
@@ -157,86 +101,6 @@ impl LogitAdjust {
         })?;
         Ok(Some(logit_adjustment(&class_weights, tau)))
     }
-}
-
-/// The ground truth of a frame on the model grid (cells outside the recorded grid are unobserved).
-pub(crate) fn frame_labels(map: &BevMap, cfg: &ModelConfig) -> Result<BevLabels> {
-    let source = GridSpec {
-        rows: map.rows as usize,
-        cols: map.cols as usize,
-        resolution_m: map.resolution_m,
-        z_clip_m: 0.0,
-    };
-    source.bev_grid().context("ground-truth grid")?;
-    let observed = (!map.observed.is_empty()).then_some(map.observed.as_slice());
-    let labels = resample_labels(&cfg.grid, &source, &map.labels, observed)?;
-    let grid = cfg.grid.bev_grid()?;
-    Ok(BevLabels::new(
-        grid,
-        labels.iter().map(|l| l.unwrap_or(0)).collect(),
-        labels.iter().map(Option::is_some).collect(),
-    )?)
-}
-
-/// Every frame of `paths` with ground truth, as training samples, every `stride`-th frame.
-pub(crate) fn load_samples(
-    paths: &[PathBuf],
-    cfg: &ModelConfig,
-    stride: usize,
-) -> Result<Vec<TrainingSample>> {
-    let mut samples = Vec::new();
-    for path in paths {
-        let (rec, index, tf) = open(path)?;
-        let picked: Vec<usize> = (0..index.len()).step_by(stride.max(1)).collect();
-        let bar = progress::bar(picked.len() as u64, "loading");
-        for i in picked {
-            let frame =
-                load_frame(&rec, &index, i, &tf).with_context(|| format!("{} frame {i}", path.display()))?;
-            bar.inc(1);
-            let Some(map) = &frame.bev_gt else { continue };
-            let (pano, depth) = frame_inputs(&frame, cfg)?;
-            let (pano_from_bev, camera_height_m) = frame_gravity(&frame, &tf);
-            samples.push(TrainingSample {
-                pano,
-                depth,
-                bev: frame_labels(map, cfg)?,
-                pano_from_bev,
-                camera_height_m,
-            });
-        }
-        bar.finish_and_clear();
-    }
-    Ok(samples)
-}
-
-pub(crate) fn open(path: &Path) -> Result<(Recording, FrameIndex, recording::tf::TfBuffer)> {
-    let rec = Recording::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let topics = Topics::default();
-    let index = FrameIndex::build(&rec, &topics, 50_000_000)
-        .with_context(|| format!("indexing {}", path.display()))?;
-    let tf = load_transforms(&rec, &topics).with_context(|| format!("transforms of {}", path.display()))?;
-    Ok((rec, index, tf))
-}
-
-/// A training example: (augmented) sample -> network input, soft target and loss mask.
-fn example(
-    cfg: &ModelConfig,
-    sample: &humanoidpano::augment::AugmentedSample,
-    device: &Device,
-) -> Result<Example> {
-    let PreparedFrame { image, queries } = prepare_frame(
-        cfg,
-        &sample.pano,
-        &sample.depth,
-        &sample.pano_from_bev,
-        sample.camera_height_m,
-        device,
-    )?;
-    let (r, c, l) = (cfg.grid.rows, cfg.grid.cols, cfg.n_classes);
-    let target = Tensor::from_slice(&sample.target.probs, (r * c, l), device)?.t()?.reshape((l, r, c))?;
-    let mask: Vec<f32> = sample.target.weight.iter().map(|&w| if w > 0.0 { 1.0 } else { 0.0 }).collect();
-    let mask = Tensor::from_vec(mask, (r, c), device)?;
-    Ok(Example { image, queries: queries.to_query_set(device)?, target, mask })
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
@@ -275,7 +139,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if !(args.class_balance.is_finite() && (0.0..=2.0).contains(&args.class_balance)) {
         bail!("--class-balance must be in [0, 2], got {}", args.class_balance);
     }
-    let samples = load_samples(&args.data, &cfg, args.frame_stride)?;
+    let mut bars = progress::FileBars::new("loading");
+    let samples = load_samples(&args.data, &cfg, args.frame_stride, &mut |p| bars.show(p))?;
     if samples.is_empty() {
         bail!("no frame with /humanoidpano/bev/gt in {:?}", args.data);
     }
@@ -331,7 +196,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 };
                 let other = params.mix_lambda.map(|_| &samples[rng.random_range(0..samples.len())]);
                 let s = augment(&samples[i], other, &params, cfg.n_classes)?;
-                batch.push(example(&cfg, &s, &device)?);
+                batch.push(training_example(&cfg, &s, &device)?);
             }
             let loss = trainer.train_step(&batch)?;
             sum += loss as f64;
@@ -361,9 +226,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use glam::{DQuat, DVec3};
-    use recording::msgs::TransformStamped;
-    use recording::tf::TfBuffer;
+    use humanoidpano::model::input::GridSpec;
 
     use super::*;
 
@@ -392,31 +255,5 @@ mod tests {
         for bad in [f32::NAN, -0.1, 2.5] {
             assert!(LogitAdjust { tau: bad }.offsets(&weighted).is_err(), "{bad}");
         }
-    }
-
-    #[test]
-    fn the_tilt_and_height_come_from_odom_and_are_unknown_without_it() {
-        let mut tf = TfBuffer::new();
-        // A torso pitched 3 deg and yawed 40 deg in odom; the camera 0.3 m above it, rolled 2 deg.
-        let torso = Isometry3::from_yaw_pitch_roll(0.7, 3f64.to_radians(), 0.0, DVec3::new(1.0, 2.0, 0.9));
-        let mount = Isometry3::from_yaw_pitch_roll(0.0, 0.0, 2f64.to_radians(), DVec3::new(0.0, 0.0, 0.3));
-        let stamped = |parent: &str, child: &str, t: &Isometry3| {
-            TransformStamped::new(0, parent, child, t.translation, t.rotation)
-        };
-        tf.insert(&stamped("base_link", "pano", &mount), true);
-        assert_eq!(gravity_at(&tf, "pano", 0), (Isometry3::IDENTITY, None), "no gravity reference");
-        tf.insert(&stamped("odom", "base_link", &torso), true);
-        let (pano_from_bev, camera_height_m) = gravity_at(&tf, "pano", 0);
-        let odom_from_pano = torso * mount;
-        assert_eq!(camera_height_m, Some(odom_from_pano.translation.z as f32));
-        assert!((odom_from_pano.translation.z - 1.2).abs() < 0.01);
-        // bev's z is gravity's up: in odom it is +z, whatever the tilt.
-        let up = odom_from_pano.transform_vector(pano_from_bev.transform_vector(DVec3::Z));
-        assert!((up - DVec3::Z).length() < 1e-12, "{up}");
-        // bev keeps the camera's yaw and origin.
-        let forward = odom_from_pano.transform_vector(pano_from_bev.transform_vector(DVec3::X));
-        assert!((forward.y.atan2(forward.x) - 0.7).abs() < 1e-9);
-        assert!(pano_from_bev.translation.length() < 1e-12);
-        assert!(pano_from_bev.rotation.angle_between(DQuat::IDENTITY) > 1f64.to_radians());
     }
 }

@@ -36,6 +36,29 @@ thread_local! {
     static REPORTED: RefCell<Option<(String, usize, Option<egui::Rect>)>> = const { RefCell::new(None) };
 }
 
+/// What went wrong talking to the browser.
+#[derive(Debug)]
+pub enum WebError {
+    /// A browser API threw; its message.
+    Js { message: String },
+    /// The server answered with an HTTP error.
+    Http { status: u16, status_text: String },
+    /// The page lacks what the call needs.
+    Missing { what: &'static str },
+}
+
+impl std::fmt::Display for WebError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WebError::Js { message } => f.write_str(message),
+            WebError::Http { status, status_text } => write!(f, "HTTP {status} {status_text}"),
+            WebError::Missing { what } => write!(f, "no {what}"),
+        }
+    }
+}
+
+impl std::error::Error for WebError {}
+
 fn document() -> Option<web_sys::Document> {
     web_sys::window()?.document()
 }
@@ -122,19 +145,19 @@ fn query_file() -> Option<String> {
     params.get("file").filter(|f| !f.is_empty())
 }
 
-async fn fetch(url: &str) -> Result<Vec<u8>, String> {
-    let window = web_sys::window().ok_or("no window")?;
+async fn fetch(url: &str) -> Result<Vec<u8>, WebError> {
+    let window = web_sys::window().ok_or(WebError::Missing { what: "window" })?;
     let response = JsFuture::from(window.fetch_with_str(url)).await.map_err(js_error)?;
     let response: web_sys::Response = response.dyn_into().map_err(js_error)?;
     if !response.ok() {
-        return Err(format!("HTTP {} {}", response.status(), response.status_text()));
+        return Err(WebError::Http { status: response.status(), status_text: response.status_text() });
     }
     let buffer = JsFuture::from(response.array_buffer().map_err(js_error)?).await.map_err(js_error)?;
     Ok(js_sys::Uint8Array::new(&buffer).to_vec())
 }
 
-fn js_error(value: JsValue) -> String {
-    value.as_string().unwrap_or_else(|| format!("{value:?}"))
+fn js_error(value: JsValue) -> WebError {
+    WebError::Js { message: value.as_string().unwrap_or_else(|| format!("{value:?}")) }
 }
 
 /// File > Open: the browser's file picker; the chosen file's bytes are opened.
@@ -187,8 +210,8 @@ pub fn read_dropped(file: egui::DroppedFileHandle) {
 }
 
 /// Offers `bytes` as a download named `name`.
-pub fn download(name: &str, bytes: &[u8], mime: &str) -> Result<(), String> {
-    let document = document().ok_or("no document")?;
+pub fn download(name: &str, bytes: &[u8], mime: &str) -> Result<(), WebError> {
+    let document = document().ok_or(WebError::Missing { what: "document" })?;
     let parts = js_sys::Array::of1(&js_sys::Uint8Array::from(bytes));
     let options = web_sys::BlobPropertyBag::new();
     options.set_type(mime);
@@ -198,7 +221,7 @@ pub fn download(name: &str, bytes: &[u8], mime: &str) -> Result<(), String> {
         .create_element("a")
         .map_err(js_error)?
         .dyn_into()
-        .map_err(|_| "no <a> element".to_owned())?;
+        .map_err(|_| WebError::Missing { what: "<a> element" })?;
     anchor.set_href(&url);
     anchor.set_download(name);
     anchor.click();

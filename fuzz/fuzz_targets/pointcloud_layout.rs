@@ -11,18 +11,6 @@ mod input {
 
     const NAMES: [&str; 10] =
         ["x", "y", "z", "intensity", "reflectivity", "t", "time", "timestamp", "offset_time", "ring"];
-    const TYPES: [FieldType; 10] = [
-        FieldType::I8,
-        FieldType::U8,
-        FieldType::I16,
-        FieldType::U16,
-        FieldType::I32,
-        FieldType::U32,
-        FieldType::F32,
-        FieldType::F64,
-        FieldType::I64,
-        FieldType::U64,
-    ];
 
     fn u32_at(b: &[u8], i: usize) -> u32 {
         u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
@@ -47,7 +35,7 @@ mod input {
             .map(|f| PointField {
                 name: NAMES[usize::from(f[0]) % NAMES.len()].to_owned(),
                 offset: u32::from(f[2]),
-                datatype: TYPES[usize::from(f[1]) % TYPES.len()],
+                datatype: FieldType::ALL[usize::from(f[1]) % FieldType::ALL.len()],
                 count: u32::from(f[3] % 4),
             })
             .collect();

@@ -58,6 +58,18 @@ fn cpu_time_of(iters: u64, mut f: impl FnMut()) -> Duration {
     }
 }
 
+/// The allocator policy `hpano` sets at start (app/src/alloc.rs has the why): glibc keeps freed memory mapped
+/// (mmap threshold at its 32 MiB maximum, heap-top trim at 1 GiB). Set here after the default-malloc peer
+/// ran, since it cannot be undone within the process.
+fn keep_freed_memory() {
+    // SAFETY: mallopt only sets one of glibc's malloc parameters; it takes no pointers.
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
+}
+
 fn tiny_forward(c: &mut Criterion) {
     let dev = Device::Cpu;
     let cfg = ModelConfig::tiny();
@@ -81,7 +93,7 @@ fn tiny_forward(c: &mut Criterion) {
         b.iter_custom(|n| cpu_time_of(n, || drop(model.forward(&images, &qs, false).unwrap())))
     });
     group.finish();
-    humanoidpano::model::alloc::keep_freed_memory();
+    keep_freed_memory();
     let mut group = c.benchmark_group("model");
     group.sample_size(20);
     group.bench_function(format!("tiny_forward_{}_queries", queries.len()), |b| {

@@ -40,9 +40,9 @@ pub mod image;
 pub mod lidar;
 pub mod metrics;
 pub mod model;
+pub mod palette;
 pub mod projection;
 pub mod rotate;
-pub mod synth;
 
 pub use equirect::{Equirect, SphericalCoords};
 pub use error::{Error, Result};

@@ -29,6 +29,44 @@ pub struct Metrics {
     pub precision: Vec<f64>,
 }
 
+/// One cell of a BEV error map: prediction against ground truth on the prediction's grid. The values are
+/// the error layer's class ids in the Rerun export.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ErrorCell {
+    /// The ground truth did not observe the cell.
+    Unobserved = 0,
+    /// Observed, and the prediction agrees.
+    Correct = 1,
+    /// Observed, and the prediction differs.
+    Wrong = 2,
+}
+
+impl ErrorCell {
+    /// Every kind, in id order.
+    pub const ALL: [ErrorCell; 3] = [ErrorCell::Unobserved, ErrorCell::Correct, ErrorCell::Wrong];
+
+    /// The cell of ground truth `gt` (observed or not) against prediction `pred`.
+    pub fn of(gt: u8, observed: bool, pred: u8) -> Self {
+        if !observed {
+            ErrorCell::Unobserved
+        } else if gt == pred {
+            ErrorCell::Correct
+        } else {
+            ErrorCell::Wrong
+        }
+    }
+
+    /// Display name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ErrorCell::Unobserved => "unobserved",
+            ErrorCell::Correct => "correct",
+            ErrorCell::Wrong => "wrong",
+        }
+    }
+}
+
 /// Confusion matrix accumulated over all cells of all frames: `count(gt, pred)`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ConfusionMatrix {

@@ -4,12 +4,10 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use humanoidpano::Isometry3;
 use recording::msgs::decode::{decode_generic, decode_message};
 use recording::msgs::ros2::{self, Ros2Message};
-use recording::msgs::types::{
-    BevMap, CompressedImage, FieldType, Header, LivoxCustomMsg, LivoxPoint, PointCloud2, PointField,
-};
+use recording::msgs::types::{BevMap, CompressedImage, Header, LivoxCustomMsg, LivoxPoint, PointCloud2};
+use recording::pointcloud::LIVOX_LAYOUT;
 
 fn header() -> Header {
     Header { stamp_ns: 1_700_000_000_000_000_000, frame_id: "pano".into() }
@@ -47,28 +45,8 @@ fn bench_decode(c: &mut Criterion) {
     };
     let livox_bytes = ros2::encode(&livox).unwrap();
 
-    let cloud_data = vec![0u8; 26 * 20_000];
-    let field = |name: &str, offset, datatype| PointField { name: name.into(), offset, datatype, count: 1 };
-    let cloud = PointCloud2 {
-        header: header(),
-        height: 1,
-        width: 20_000,
-        fields: vec![
-            field("x", 0, FieldType::F32),
-            field("y", 4, FieldType::F32),
-            field("z", 8, FieldType::F32),
-            field("intensity", 12, FieldType::F32),
-            field("tag", 16, FieldType::U8),
-            field("line", 17, FieldType::U8),
-            field("timestamp", 18, FieldType::F64),
-        ],
-        is_bigendian: false,
-        point_step: 26,
-        row_step: 26 * 20_000,
-        data: &cloud_data,
-        is_dense: true,
-        pose: Isometry3::IDENTITY,
-    };
+    let cloud_data = vec![0u8; LIVOX_LAYOUT.point_step as usize * 20_000];
+    let cloud = LIVOX_LAYOUT.cloud(header(), &cloud_data);
     let cloud_bytes = ros2::encode(&cloud).unwrap();
 
     let typed = |name: &str, bytes: &[u8]| {

@@ -2,11 +2,12 @@
 //! the Mid-360's 10 Hz frame) and for the same points through the generic path (a 16-byte padded cloud).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use glam::Vec3;
 use humanoidpano::Isometry3;
 use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 use recording::msgs::{FieldType, Header, PointCloud2, PointField};
-use recording::pointcloud::scan_from_cloud;
+use recording::pointcloud::{LIVOX_LAYOUT, livox_point_bytes, scan_from_cloud};
 use std::hint::black_box;
 
 const POINTS: usize = 20_000;
@@ -18,14 +19,12 @@ fn field(name: &str, offset: u32, datatype: FieldType) -> PointField {
 
 fn livox_data() -> Vec<u8> {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut data = Vec::with_capacity(POINTS * 26);
+    let mut data = Vec::with_capacity(POINTS * LIVOX_LAYOUT.point_step as usize);
     for i in 0..POINTS {
-        for _ in 0..3 {
-            data.extend_from_slice(&rng.random_range(-40.0f32..40.0).to_le_bytes());
-        }
-        data.extend_from_slice(&(rng.random_range(0..=255u8) as f32).to_le_bytes());
-        data.extend_from_slice(&[0x10, (i % 4) as u8]);
-        data.extend_from_slice(&((STAMP_NS + 5_000 * i as u64) as f64).to_le_bytes());
+        let position = Vec3::from_array(std::array::from_fn(|_| rng.random_range(-40.0f32..40.0)));
+        let intensity = rng.random_range(0..=255u8) as f32;
+        let timestamp_ns = (STAMP_NS + 5_000 * i as u64) as f64;
+        data.extend_from_slice(&livox_point_bytes(position, intensity, 0x10, (i % 4) as u8, timestamp_ns));
     }
     data
 }
@@ -58,19 +57,7 @@ fn cloud(fields: Vec<PointField>, point_step: u32, data: &[u8]) -> PointCloud2<'
 
 fn bench_decode(c: &mut Criterion) {
     let livox = livox_data();
-    let livox_cloud = cloud(
-        vec![
-            field("x", 0, FieldType::F32),
-            field("y", 4, FieldType::F32),
-            field("z", 8, FieldType::F32),
-            field("intensity", 12, FieldType::F32),
-            field("tag", 16, FieldType::U8),
-            field("line", 17, FieldType::U8),
-            field("timestamp", 18, FieldType::F64),
-        ],
-        26,
-        &livox,
-    );
+    let livox_cloud = cloud(LIVOX_LAYOUT.point_fields(), LIVOX_LAYOUT.point_step, &livox);
     let padded = padded_data();
     let padded_cloud = cloud(
         vec![

@@ -32,8 +32,17 @@ pub enum Error {
     #[error("PointCloud2 field {field:?} (offset {offset}, {size} bytes) overruns point_step {point_step}")]
     FieldOverrunsPoint { field: String, offset: u32, size: u32, point_step: u32 },
 
-    #[error("point cloud layout: {0}")]
-    BadLayout(String),
+    #[error("point cloud layout: {width} x {height} points, more than the {max_points} this reader accepts")]
+    TooManyPoints { width: u32, height: u32, max_points: u64 },
+
+    #[error("point cloud layout: point_step {point_step} x width {width} bytes exceeds row_step {row_step}")]
+    RowOverrunsRowStep { point_step: u32, width: u32, row_step: u32 },
+
+    #[error("point cloud layout: no {field:?} field (fields: {available})")]
+    MissingField { field: String, available: String },
+
+    #[error("foxglove.PointCloud: point_stride 0 with {data_len} data bytes")]
+    ZeroPointStride { data_len: usize },
 
     #[error("unsupported image encoding {encoding:?}")]
     UnsupportedEncoding { encoding: String },
@@ -65,6 +74,14 @@ pub enum Error {
     #[error("no transform {target}_from_{source_frame}: {reason}")]
     NoTransform { target: String, source_frame: String, reason: String },
 
+    #[error("MCAP write: the writer was already finished")]
+    WriterFinished,
+
+    /// An image could not be encoded (JPEG, PNG) for writing.
+    #[error("cannot encode {format} image: {reason}")]
+    ImageEncode { format: String, reason: String },
+
+    // TODO(#15): remove once synthetic's recorder uses `ImageEncode` (its last user).
     #[error("MCAP write: {0}")]
     Write(String),
 }

@@ -8,10 +8,14 @@ use crate::{
     Error, Result,
     file::{MessageRef, RawMessage, Recording},
     image_decode::{self, Rgb8Image},
-    msgs::{BevMap, CompressedImage, SdaTrace, decode::Decoded},
+    msgs::{BevMap, CompressedImage, Header, SdaTrace, decode::Decoded},
     pointcloud,
     tf::TfBuffer,
 };
+
+/// The pairing tolerance for [`FrameIndex::build`]: half the LiDAR period of 10 Hz sensors (the Livox
+/// Mid-360), so each panorama pairs with the scan nearest in time and never with one a whole period away.
+pub const PAIRING_TOLERANCE_NS: u64 = 50_000_000;
 
 /// The topics frame assembly reads (defaults from `conventions.md`).
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -82,7 +86,7 @@ pub struct FrameIndex {
 
 impl FrameIndex {
     /// Pairs every message of the first present panorama topic with the nearest message of each other
-    /// topic within `tolerance_ns` (half the LiDAR period, 50 ms, suits 10 Hz sensors).
+    /// topic within `tolerance_ns` ([`PAIRING_TOLERANCE_NS`] suits 10 Hz sensors).
     pub fn build(recording: &Recording, topics: &Topics, tolerance_ns: u64) -> Result<Self> {
         let (pano, pano_topic) = topics
             .pano
@@ -261,6 +265,28 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The frame of a panorama alone (logged at `stamp_ns`, with its message `header`); the paired
+    /// data, transforms and offsets are left empty for [`load_frame`] (or a test) to fill.
+    pub fn new(index: usize, stamp_ns: u64, header: Header, pano: Panorama) -> Self {
+        Frame {
+            index,
+            stamp_ns,
+            pano_stamp_ns: header.stamp_ns,
+            pano_frame_id: header.frame_id,
+            pano,
+            scan: None,
+            pano_from_lidar: None,
+            bev_gt: None,
+            bev_pred: None,
+            sda: None,
+            lidar_offset_ns: None,
+            bev_gt_offset_ns: None,
+            bev_pred_offset_ns: None,
+            sda_offset_ns: None,
+            warnings: Vec::new(),
+        }
+    }
+
     /// The panorama's tf frame: its header's `frame_id`, or `pano` when the header leaves it empty.
     pub fn pano_frame(&self) -> &str {
         if self.pano_frame_id.is_empty() { "pano" } else { &self.pano_frame_id }
@@ -293,23 +319,7 @@ pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: 
             });
         }
     };
-    let mut frame = Frame {
-        index,
-        stamp_ns: entry.stamp_ns,
-        pano_stamp_ns: header.stamp_ns,
-        pano_frame_id: header.frame_id,
-        pano,
-        scan: None,
-        pano_from_lidar: None,
-        bev_gt: None,
-        bev_pred: None,
-        sda: None,
-        lidar_offset_ns: None,
-        bev_gt_offset_ns: None,
-        bev_pred_offset_ns: None,
-        sda_offset_ns: None,
-        warnings: Vec::new(),
-    };
+    let mut frame = Frame::new(index, entry.stamp_ns, header, pano);
     let offset = |stamp_ns: u64| stamp_ns as i64 - frame.pano_stamp_ns as i64;
     if let Some(paired) = entry.lidar {
         match load_scan(recording, &paired.message) {

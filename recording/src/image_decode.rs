@@ -327,15 +327,7 @@ mod tests {
     use crate::msgs::types::Header;
 
     fn raw<'a>(encoding: &str, width: u32, height: u32, step: u32, data: &'a [u8]) -> Image<'a> {
-        Image {
-            header: Header::default(),
-            height,
-            width,
-            encoding: encoding.into(),
-            is_bigendian: false,
-            step,
-            data,
-        }
+        Image::new(Header::default(), encoding, width, height, step, data)
     }
 
     #[test]

@@ -2,15 +2,12 @@
 //! Foxglove protobuf decoding into typed messages, the ROS 2 writer, transforms and frame assembly.
 //! Must not know about UI; geometry and sensor models live in `humanoidpano`.
 
-pub mod calib_export;
 pub mod error;
 pub mod file;
 pub mod frames;
 pub mod image_decode;
 pub mod msgs;
 pub mod pointcloud;
-pub mod synth;
-pub mod synthetic_load;
 pub mod tf;
 pub mod writer;
 

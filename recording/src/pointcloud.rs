@@ -16,11 +16,133 @@
 use glam::{DVec3, Vec3};
 use humanoidpano::{Isometry3, LidarPoint, LidarScan};
 
-use crate::msgs::types::{FieldType, LivoxCustomMsg, PointCloud2, PointField};
+use crate::msgs::types::{FieldType, Header, LivoxCustomMsg, PointCloud2, PointField};
 use crate::{Error, Result};
 
 /// Point clouds with more points than this are refused before anything is allocated.
 pub const MAX_POINTS: u64 = 1 << 28;
+
+/// One field of a [`PointLayout`] (`count` 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LayoutField {
+    pub name: &'static str,
+    /// Byte offset inside the point.
+    pub offset: u32,
+    pub datatype: FieldType,
+}
+
+/// A fixed little-endian `PointCloud2` point layout: its fields and the bytes per point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PointLayout {
+    pub fields: &'static [LayoutField],
+    pub point_step: u32,
+}
+
+/// The livox_ros_driver2 `PointCloud2` layout (conventions.md, Sensors): x, y, z, intensity f32 at 0, 4,
+/// 8, 12; tag u8 at 16; line u8 at 17; timestamp f64 (absolute ns) at 18; point_step 26; little-endian.
+/// It has a dedicated decoding loop ([`CloudLayout::is_livox`]).
+pub const LIVOX_LAYOUT: PointLayout = PointLayout {
+    fields: &[
+        LayoutField { name: "x", offset: 0, datatype: FieldType::F32 },
+        LayoutField { name: "y", offset: 4, datatype: FieldType::F32 },
+        LayoutField { name: "z", offset: 8, datatype: FieldType::F32 },
+        LayoutField { name: "intensity", offset: 12, datatype: FieldType::F32 },
+        LayoutField { name: "tag", offset: 16, datatype: FieldType::U8 },
+        LayoutField { name: "line", offset: 17, datatype: FieldType::U8 },
+        LayoutField { name: "timestamp", offset: 18, datatype: FieldType::F64 },
+    ],
+    point_step: 26,
+};
+
+/// [`LIVOX_LAYOUT`]'s point step and offsets, as constants for the packing and decoding loops.
+const LIVOX_STEP: usize = LIVOX_LAYOUT.point_step as usize;
+const LIVOX_X: usize = LIVOX_LAYOUT.offset_of("x");
+const LIVOX_Y: usize = LIVOX_LAYOUT.offset_of("y");
+const LIVOX_Z: usize = LIVOX_LAYOUT.offset_of("z");
+const LIVOX_INTENSITY: usize = LIVOX_LAYOUT.offset_of("intensity");
+const LIVOX_TAG: usize = LIVOX_LAYOUT.offset_of("tag");
+const LIVOX_LINE: usize = LIVOX_LAYOUT.offset_of("line");
+const LIVOX_TIMESTAMP: usize = LIVOX_LAYOUT.offset_of("timestamp");
+
+impl PointLayout {
+    /// The byte offset of field `name` (usable in constants; panics, at compile time there, when the
+    /// layout has no such field).
+    pub const fn offset_of(&self, name: &str) -> usize {
+        let mut i = 0;
+        while i < self.fields.len() {
+            if const_str_eq(self.fields[i].name, name) {
+                return self.fields[i].offset as usize;
+            }
+            i += 1;
+        }
+        panic!("no such field in the point layout");
+    }
+
+    /// The `PointCloud2` field list of this layout.
+    pub fn point_fields(&self) -> Vec<PointField> {
+        let field = |f: &LayoutField| PointField {
+            name: f.name.to_owned(),
+            offset: f.offset,
+            datatype: f.datatype,
+            count: 1,
+        };
+        self.fields.iter().map(field).collect()
+    }
+
+    /// A one-row, dense, little-endian cloud of this layout over `data` (`data.len() / point_step` points;
+    /// a trailing partial point is not counted), with the identity pose.
+    pub fn cloud<'a>(&self, header: Header, data: &'a [u8]) -> PointCloud2<'a> {
+        let width = u32::try_from(data.len() / self.point_step as usize).unwrap_or(u32::MAX);
+        PointCloud2 {
+            header,
+            height: 1,
+            width,
+            fields: self.point_fields(),
+            is_bigendian: false,
+            point_step: self.point_step,
+            row_step: width.saturating_mul(self.point_step),
+            data,
+            is_dense: true,
+            pose: Isometry3::IDENTITY,
+        }
+    }
+}
+
+/// `a == b` for constants (`PartialEq` is not const).
+const fn const_str_eq(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
+
+/// One point packed in [`LIVOX_LAYOUT`]; `timestamp_ns` is absolute, as livox_ros_driver2 stores it.
+pub fn livox_point_bytes(
+    position: Vec3,
+    intensity: f32,
+    tag: u8,
+    line: u8,
+    timestamp_ns: f64,
+) -> [u8; LIVOX_STEP] {
+    let mut point = [0u8; LIVOX_STEP];
+    let mut put = |offset: usize, bytes: &[u8]| point[offset..offset + bytes.len()].copy_from_slice(bytes);
+    put(LIVOX_X, &position.x.to_le_bytes());
+    put(LIVOX_Y, &position.y.to_le_bytes());
+    put(LIVOX_Z, &position.z.to_le_bytes());
+    put(LIVOX_INTENSITY, &intensity.to_le_bytes());
+    put(LIVOX_TAG, &[tag]);
+    put(LIVOX_LINE, &[line]);
+    put(LIVOX_TIMESTAMP, &timestamp_ns.to_le_bytes());
+    point
+}
 
 /// Where one scalar of a point lives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -78,15 +200,18 @@ impl CloudLayout {
             (u64::from(cloud.width), u64::from(cloud.height), u64::from(cloud.row_step));
         let points = width * height;
         if points > MAX_POINTS {
-            return Err(Error::BadLayout(format!(
-                "{width} x {height} = {points} points, more than the {MAX_POINTS} this reader accepts"
-            )));
+            return Err(Error::TooManyPoints {
+                width: cloud.width,
+                height: cloud.height,
+                max_points: MAX_POINTS,
+            });
         }
         if points > 0 && point_step * width > row_step {
-            return Err(Error::BadLayout(format!(
-                "point_step {point_step} x width {width} = {} bytes exceeds row_step {row_step}",
-                point_step * width
-            )));
+            return Err(Error::RowOverrunsRowStep {
+                point_step: cloud.point_step,
+                width: cloud.width,
+                row_step: cloud.row_step,
+            });
         }
         // The last row needs only its points, not its padding.
         let needed = if points == 0 { 0 } else { row_step * (height - 1) + point_step * width };
@@ -106,8 +231,9 @@ impl CloudLayout {
                 .map(|f| FieldSlot { offset: f.offset as usize, datatype: f.datatype })
         };
         let coordinate = |name: &str| {
-            find(name).ok_or_else(|| {
-                Error::BadLayout(format!("no {name:?} field (fields: {})", field_names(&cloud.fields)))
+            find(name).ok_or_else(|| Error::MissingField {
+                field: name.to_owned(),
+                available: field_names(&cloud.fields),
             })
         };
         let (x, y, z) = (coordinate("x")?, coordinate("y")?, coordinate("z")?);
@@ -134,19 +260,25 @@ impl CloudLayout {
         })
     }
 
-    /// The livox_ros_driver2 layout (x, y, z, intensity f32 at 0, 4, 8, 12; timestamp f64 at 18; step 26;
+    /// Whether this is [`LIVOX_LAYOUT`] (its x, y, z, intensity and timestamp slots, its point step,
     /// little-endian), which has a dedicated loop.
     pub fn is_livox(&self) -> bool {
-        let f32_at = |slot: FieldSlot, offset| slot.datatype == FieldType::F32 && slot.offset == offset;
+        let at = |slot: FieldSlot, name: &str| {
+            LIVOX_LAYOUT
+                .fields
+                .iter()
+                .any(|f| f.name == name && slot.datatype == f.datatype && slot.offset == f.offset as usize)
+        };
         !self.is_bigendian
-            && self.point_step == 26
-            && f32_at(self.x, 0)
-            && f32_at(self.y, 4)
-            && f32_at(self.z, 8)
-            && self.intensity.is_some_and(|s| f32_at(s, 12))
-            && self.time.as_ref().is_some_and(|(_, slot, kind)| {
-                *kind == TimeKind::Absolute && slot.datatype == FieldType::F64 && slot.offset == 18
-            })
+            && self.point_step == LIVOX_STEP
+            && at(self.x, "x")
+            && at(self.y, "y")
+            && at(self.z, "z")
+            && self.intensity.is_some_and(|slot| at(slot, "intensity"))
+            && self
+                .time
+                .as_ref()
+                .is_some_and(|(_, slot, kind)| *kind == TimeKind::Absolute && at(*slot, "timestamp"))
     }
 }
 
@@ -287,9 +419,12 @@ fn offset_from_absolute_ns(absolute_ns: f64, stamp_ns: u64) -> i64 {
 
 fn decode_livox_row(row: &[u8], stamp_ns: u64, unit: Option<AbsoluteUnit>, points: &mut Vec<LidarPoint>) {
     // Fixed-size chunks make every byte index below a constant, so the loop has no bounds checks.
-    let (chunks, _) = row.as_chunks::<26>();
-    let f32_at = |p: &[u8; 26], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
-    let f64_at = |p: &[u8; 26]| f64::from_le_bytes([p[18], p[19], p[20], p[21], p[22], p[23], p[24], p[25]]);
+    let (chunks, _) = row.as_chunks::<LIVOX_STEP>();
+    let f32_at = |p: &[u8; LIVOX_STEP], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
+    let f64_at = |p: &[u8; LIVOX_STEP]| {
+        let bytes: [u8; 8] = std::array::from_fn(|k| p[LIVOX_TIMESTAMP + k]);
+        f64::from_le_bytes(bytes)
+    };
     let scale = match unit {
         Some(AbsoluteUnit::Seconds) => 1e9,
         _ => 1.0,
@@ -299,14 +434,14 @@ fn decode_livox_row(row: &[u8], stamp_ns: u64, unit: Option<AbsoluteUnit>, point
     let stamp = i64::try_from(stamp_ns).unwrap_or(i64::MAX);
     points.reserve(chunks.len());
     for p in chunks {
-        let position = Vec3::new(f32_at(p, 0), f32_at(p, 4), f32_at(p, 8));
+        let position = Vec3::new(f32_at(p, LIVOX_X), f32_at(p, LIVOX_Y), f32_at(p, LIVOX_Z));
         if !position.is_finite() {
             continue;
         }
         let time_ns = (f64_at(p) * scale) as i64;
         points.push(LidarPoint {
             position,
-            intensity: f32_at(p, 12),
+            intensity: f32_at(p, LIVOX_INTENSITY),
             time_offset_ns: time_ns.saturating_sub(stamp),
         });
     }
@@ -405,30 +540,12 @@ mod tests {
     use super::*;
     use crate::msgs::types::Header;
 
-    fn field(name: &str, offset: u32, datatype: FieldType) -> PointField {
-        PointField { name: name.into(), offset, datatype, count: 1 }
-    }
-
     fn livox_point(x: f32, y: f32, z: f32, intensity: f32, timestamp: f64) -> Vec<u8> {
-        let mut p = Vec::with_capacity(26);
-        for v in [x, y, z, intensity] {
-            p.extend_from_slice(&v.to_le_bytes());
-        }
-        p.extend_from_slice(&[7, 3]);
-        p.extend_from_slice(&timestamp.to_le_bytes());
-        p
+        livox_point_bytes(Vec3::new(x, y, z), intensity, 7, 3, timestamp).to_vec()
     }
 
     fn livox_fields() -> Vec<PointField> {
-        vec![
-            field("x", 0, FieldType::F32),
-            field("y", 4, FieldType::F32),
-            field("z", 8, FieldType::F32),
-            field("intensity", 12, FieldType::F32),
-            field("tag", 16, FieldType::U8),
-            field("line", 17, FieldType::U8),
-            field("timestamp", 18, FieldType::F64),
-        ]
+        LIVOX_LAYOUT.point_fields()
     }
 
     fn cloud<'a>(fields: Vec<PointField>, point_step: u32, width: u32, data: &'a [u8]) -> PointCloud2<'a> {
@@ -453,6 +570,7 @@ mod tests {
         data.extend(livox_point(f32::NAN, 0.0, 0.0, 1.0, stamp as f64));
         data.extend(livox_point(-4.0, 5.5, 0.25, 255.0, (stamp - 2_048) as f64));
         let c = cloud(livox_fields(), 26, 3, &data);
+        assert_eq!(LIVOX_LAYOUT.cloud(c.header.clone(), &data), c);
         let layout = CloudLayout::of(&c).unwrap();
         assert!(layout.is_livox());
         let scan = scan_from_cloud(&c).unwrap();
@@ -469,6 +587,19 @@ mod tests {
             describe_layout(&c),
             "x:f32@0 y:f32@4 z:f32@8 intensity:f32@12 tag:u8@16 line:u8@17 timestamp:f64@18 step 26"
         );
+    }
+
+    /// The packed bytes sit where conventions.md says, written independently of the layout table.
+    #[test]
+    fn livox_point_bytes_follow_the_documented_offsets() {
+        let bytes = livox_point_bytes(Vec3::new(1.0, -2.0, 0.5), 42.0, 9, 3, 1.5e18);
+        assert_eq!(f32::from_le_bytes(bytes[0..4].try_into().unwrap()), 1.0);
+        assert_eq!(f32::from_le_bytes(bytes[4..8].try_into().unwrap()), -2.0);
+        assert_eq!(f32::from_le_bytes(bytes[8..12].try_into().unwrap()), 0.5);
+        assert_eq!(f32::from_le_bytes(bytes[12..16].try_into().unwrap()), 42.0);
+        assert_eq!((bytes[16], bytes[17]), (9, 3));
+        assert_eq!(f64::from_le_bytes(bytes[18..26].try_into().unwrap()), 1.5e18);
+        assert_eq!(LIVOX_LAYOUT.point_step, 26);
     }
 
     #[test]

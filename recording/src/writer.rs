@@ -138,7 +138,7 @@ impl RecordingWriter {
     }
 
     fn mcap(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
-        self.mcap.as_mut().ok_or_else(|| Error::Write("the writer was already finished".into()))
+        self.mcap.as_mut().ok_or_else(|| Error::WriterFinished)
     }
 
     fn schema_id(&mut self, name: &str, encoding: &str, data: &[u8]) -> Result<u16> {
@@ -250,8 +250,7 @@ impl RecordingWriter {
 
     /// Writes the summary, syncs the file and renames it to its final name. Returns the final path.
     pub fn finish(mut self) -> Result<PathBuf> {
-        let mut mcap =
-            self.mcap.take().ok_or_else(|| Error::Write("the writer was already finished".into()))?;
+        let mut mcap = self.mcap.take().ok_or_else(|| Error::WriterFinished)?;
         mcap.finish()?;
         let file = mcap.into_inner().into_inner().map_err(|e| Error::io(&self.tmp_path, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(&self.tmp_path, e))?;

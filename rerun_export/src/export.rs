@@ -5,7 +5,9 @@ use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use humanoidpano::{Isometry3, classes::CLASSES, metrics::ConfusionMatrix};
+use humanoidpano::metrics::{ConfusionMatrix, ErrorCell};
+use humanoidpano::{Isometry3, classes::CLASSES, palette};
+use pipeline::compare::{self, MapRole};
 use recording::{
     file::Recording,
     frames::{self, Frame, FrameIndex, Panorama, Topics},
@@ -18,7 +20,7 @@ use rerun::{RecordingStream, RecordingStreamBuilder, TimeCell};
 
 use crate::entities as path;
 use crate::error::{Error, Result};
-use crate::layers::{self, ERROR_CORRECT, ERROR_UNOBSERVED, ERROR_WRONG, Points2, Points3};
+use crate::layers::{self, Points2, Points3};
 use crate::sink::RrdFile;
 
 /// What to export and how.
@@ -36,6 +38,8 @@ pub struct ExportOptions {
     pub every: usize,
     /// Root of the 3-D space; falls back to the panorama's frame when the tf tree does not reach it.
     pub world_frame: String,
+    /// Range at which the range colour map starts (blue), metres.
+    pub min_range_m: f32,
     /// Range at which the range colour map saturates (red), metres.
     pub max_range_m: f32,
     /// Rerun application id of the recording.
@@ -48,12 +52,13 @@ impl Default for ExportOptions {
     fn default() -> Self {
         Self {
             topics: Topics::default(),
-            tolerance_ns: 50_000_000,
+            tolerance_ns: frames::PAIRING_TOLERANCE_NS,
             from_secs: None,
             to_secs: None,
             every: 1,
             world_frame: "base_link".into(),
-            max_range_m: 20.0,
+            min_range_m: palette::RANGE_LIMITS_M.0,
+            max_range_m: palette::RANGE_LIMITS_M.1,
             application_id: "hpano".into(),
             recording_name: None,
         }
@@ -70,6 +75,12 @@ impl ExportOptions {
             return Err(Error::InvalidOption {
                 name: "max_range_m",
                 reason: format!("{} is not a positive length", self.max_range_m),
+            });
+        }
+        if !(self.min_range_m.is_finite() && (0.0..self.max_range_m).contains(&self.min_range_m)) {
+            return Err(Error::InvalidOption {
+                name: "min_range_m",
+                reason: format!("{} is not a length in [0, {})", self.min_range_m, self.max_range_m),
             });
         }
         for (name, value) in [("--from", self.from_secs), ("--to", self.to_secs)] {
@@ -330,14 +341,11 @@ impl<'a> Exporter<'a> {
             .iter()
             .map(|c| (c.id as u16, c.name, rerun::Rgba32::from_rgb(c.rgb[0], c.rgb[1], c.rgb[2])));
         s.log_static(path::BEV, &rerun::AnnotationContext::new(classes))?;
-        s.log_static(
-            path::BEV_ERROR,
-            &rerun::AnnotationContext::new([
-                (ERROR_UNOBSERVED as u16, "unobserved", rerun::Rgba32::from_unmultiplied_rgba(0, 0, 0, 0)),
-                (ERROR_CORRECT as u16, "correct", rerun::Rgba32::from_rgb(60, 180, 75)),
-                (ERROR_WRONG as u16, "wrong", rerun::Rgba32::from_rgb(230, 25, 75)),
-            ]),
-        )?;
+        let errors = ErrorCell::ALL.map(|cell| {
+            let [r, g, b] = palette::error_colour(cell);
+            (cell as u16, cell.name(), rerun::Rgba32::from_rgb(r, g, b))
+        });
+        s.log_static(path::BEV_ERROR, &rerun::AnnotationContext::new(errors))?;
         Ok(())
     }
 
@@ -405,8 +413,8 @@ impl<'a> Exporter<'a> {
         if let Some(scan) = &frame.scan {
             match &frame.pano_from_lidar {
                 Some(pano_from_lidar) => {
-                    let lidar =
-                        layers::lidar_layers(scan, width, height, pano_from_lidar, self.options.max_range_m)?;
+                    let range_limits_m = (self.options.min_range_m, self.options.max_range_m);
+                    let lidar = layers::lidar_layers(scan, width, height, pano_from_lidar, range_limits_m)?;
                     s.log(path::WORLD_LIDAR, &transform_of(pano_from_lidar))?;
                     s.log(path::WORLD_LIDAR_POINTS, &points3(&lidar.points_in_lidar))?;
                     s.log(path::PANO_LIDAR, &points2(&lidar.on_pano).with_draw_order(10.0))?;
@@ -420,32 +428,25 @@ impl<'a> Exporter<'a> {
         }
 
         // BEV maps, their error map and scores.
-        let gt = frame.bev_gt.as_ref().and_then(|m| layers::checked_labels(m).map(|l| (m, l)));
-        let pred = frame.bev_pred.as_ref().and_then(|m| layers::checked_labels(m).map(|l| (m, l)));
-        for (present, checked, entity, count) in [
-            (frame.bev_gt.is_some(), gt, path::BEV_GT, &mut self.summary.bev_gt),
-            (frame.bev_pred.is_some(), pred, path::BEV_PRED, &mut self.summary.bev_pred),
+        for (map, role, entity, count) in [
+            (&frame.bev_gt, MapRole::GroundTruth, path::BEV_GT, &mut self.summary.bev_gt),
+            (&frame.bev_pred, MapRole::Prediction, path::BEV_PRED, &mut self.summary.bev_pred),
         ] {
-            match checked {
-                Some((map, labels)) => {
-                    s.log(entity, &segmentation(map, labels))?;
+            let Some(map) = map else { continue };
+            match compare::check_map(map, role) {
+                Ok(()) => {
+                    s.log(entity, &segmentation(map, &map.labels))?;
                     *count += 1;
                 }
-                None if present => {
-                    *self
-                        .warnings
-                        .entry(format!("{entity} left out: labels do not match the map size"))
-                        .or_default() += 1;
-                }
-                None => {}
+                Err(err) => *self.warnings.entry(format!("{entity} left out: {err}")).or_default() += 1,
             }
         }
         if let (Some(gt), Some(pred)) = (&frame.bev_gt, &frame.bev_pred) {
             // Compared on the prediction's grid (the ground truth resampled when the grids differ).
-            let scored = layers::gt_on_pred_grid(gt, pred)
-                .and_then(|gt| Ok((layers::bev_error(&gt, pred)?, layers::bev_confusion(&gt, pred)?)));
+            let scored = compare::error_map(gt, pred).and_then(|e| Ok((e, compare::confusion(gt, pred)?)));
             match scored {
                 Ok((error, matrix)) => {
+                    let error: Vec<u8> = error.into_iter().map(|cell| cell as u8).collect();
                     s.log(path::BEV_ERROR_MAP, &segmentation(pred, &error))?;
                     let frame_scores = layers::scores(&matrix);
                     self.running.merge(&matrix)?;

@@ -1,22 +1,15 @@
 //! The derived layers of one frame as plain data: projected LiDAR coloured by range, BEV error map and
 //! metrics, SDA samples on the panorama and on the unit sphere. Pure functions; no Rerun types, no I/O.
 
+use humanoidpano::palette::{REFERENCE_COLOUR, head_colour, turbo_range};
 use humanoidpano::{
     Equirect, Isometry3, LidarScan,
     metrics::{ConfusionMatrix, MetricOptions},
     projection::{ProjectedPoint, ProjectionOptions, Projector},
 };
-use recording::msgs::{BevMap, SdaTrace};
+use recording::msgs::SdaTrace;
 
-use crate::colormap::{head_colour, range_colour};
 use crate::error::{Error, Result};
-
-/// Value of an error-map cell whose ground truth is unobserved.
-pub const ERROR_UNOBSERVED: u8 = 0;
-/// Value of an observed cell where prediction and ground truth agree.
-pub const ERROR_CORRECT: u8 = 1;
-/// Value of an observed cell where they differ.
-pub const ERROR_WRONG: u8 = 2;
 
 /// 2-D points in panorama pixels (continuous coordinates, conventions.md).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -45,13 +38,13 @@ pub struct LidarLayers {
 }
 
 /// Projects `scan` into a `pano_width` x `pano_height` panorama through `pano_from_lidar`; colours are turbo
-/// over [0, `max_range_m`] of the range from the camera centre.
+/// over `range_limits_m` (min, max) of the range from the camera centre, as the viewer colours them.
 pub fn lidar_layers(
     scan: &LidarScan,
     pano_width: u32,
     pano_height: u32,
     pano_from_lidar: &Isometry3,
-    max_range_m: f32,
+    range_limits_m: (f32, f32),
 ) -> Result<LidarLayers> {
     let projector = Projector::new(
         Equirect::new(pano_width, pano_height),
@@ -77,7 +70,7 @@ pub fn lidar_layers(
         } else {
             pano_from_lidar.transform_point(p.as_dvec3()).length() as f32
         };
-        let colour = range_colour(range_m, max_range_m);
+        let colour = turbo_range(range_m, range_limits_m.0, range_limits_m.1);
         layers.points_in_lidar.positions_m.push(p.to_array());
         layers.points_in_lidar.colours.push(colour);
         if seen.visible {
@@ -86,94 +79,6 @@ pub fn lidar_layers(
         }
     }
     Ok(layers)
-}
-
-/// The label array of a map, checked against its size (`None` when it is not `rows * cols` long).
-pub fn checked_labels(map: &BevMap) -> Option<&[u8]> {
-    (map.rows > 0 && map.cols > 0 && map.labels.len() == map.cell_count()).then_some(&map.labels[..])
-}
-
-fn check_pair(gt: &BevMap, pred: &BevMap) -> Result<()> {
-    if checked_labels(gt).is_none() || checked_labels(pred).is_none() {
-        return Err(Error::BadLayer {
-            layer: "BEV maps",
-            reason: format!(
-                "label arrays do not match their size (gt {}x{} with {} labels, prediction {}x{} with {})",
-                gt.rows,
-                gt.cols,
-                gt.labels.len(),
-                pred.rows,
-                pred.cols,
-                pred.labels.len()
-            ),
-        });
-    }
-    if (gt.rows, gt.cols, gt.resolution_m) != (pred.rows, pred.cols, pred.resolution_m) {
-        return Err(Error::BadLayer {
-            layer: "BEV maps",
-            reason: format!(
-                "ground truth is {}x{} cells of {} m, prediction {}x{} of {} m (see gt_on_pred_grid)",
-                gt.rows, gt.cols, gt.resolution_m, pred.rows, pred.cols, pred.resolution_m
-            ),
-        });
-    }
-    if !gt.observed.is_empty() && gt.observed.len() != gt.cell_count() {
-        return Err(Error::BadLayer {
-            layer: "BEV ground truth",
-            reason: format!("observed mask has {} entries for {} cells", gt.observed.len(), gt.cell_count()),
-        });
-    }
-    Ok(())
-}
-
-/// The ground truth on the prediction's grid: itself when the grids agree, else resampled by the
-/// prediction's cell centres (nearest, as `hpano eval` and the viewer compare a model whose grid differs
-/// from the recorded one, e.g. the tiny model's 100 x 100 against a 200 x 200 ground truth).
-pub fn gt_on_pred_grid<'a>(gt: &'a BevMap, pred: &BevMap) -> Result<std::borrow::Cow<'a, BevMap>> {
-    if (gt.rows, gt.cols, gt.resolution_m) == (pred.rows, pred.cols, pred.resolution_m) {
-        return Ok(std::borrow::Cow::Borrowed(gt));
-    }
-    if checked_labels(gt).is_none() {
-        check_pair(gt, pred)?;
-    }
-    gt.resampled_onto(pred).map(std::borrow::Cow::Owned).ok_or_else(|| Error::BadLayer {
-        layer: "BEV maps",
-        reason: format!(
-            "resolutions {} m (ground truth) and {} m (prediction) cannot be related",
-            gt.resolution_m, pred.resolution_m
-        ),
-    })
-}
-
-/// Per cell: [`ERROR_UNOBSERVED`] where the ground truth saw nothing, else [`ERROR_CORRECT`] or
-/// [`ERROR_WRONG`]. Row-major like the maps.
-pub fn bev_error(gt: &BevMap, pred: &BevMap) -> Result<Vec<u8>> {
-    check_pair(gt, pred)?;
-    Ok(gt
-        .labels
-        .iter()
-        .zip(&pred.labels)
-        .enumerate()
-        .map(|(i, (g, p))| {
-            if !gt.is_observed(i) {
-                ERROR_UNOBSERVED
-            } else if g == p {
-                ERROR_CORRECT
-            } else {
-                ERROR_WRONG
-            }
-        })
-        .collect())
-}
-
-/// The confusion matrix of one frame over the cells the ground truth observed (void counted, as 360BEV).
-/// Labels outside the 21 classes are an error.
-pub fn bev_confusion(gt: &BevMap, pred: &BevMap) -> Result<ConfusionMatrix> {
-    check_pair(gt, pred)?;
-    let observed: Vec<bool> = (0..gt.cell_count()).map(|i| gt.is_observed(i)).collect();
-    let mut matrix = ConfusionMatrix::default();
-    matrix.add_slices(&gt.labels, &pred.labels, Some(&observed))?;
-    Ok(matrix)
 }
 
 /// The scalars exported per frame.
@@ -201,8 +106,6 @@ pub struct SdaLayers {
     /// Queries whose per-sample vectors disagree in length (left out).
     pub skipped_queries: usize,
 }
-
-const REFERENCE_COLOUR: [u8; 3] = [255, 255, 255];
 
 /// Radius of a sample of attention weight `weight`, in feature pixels.
 pub fn sample_radius_feature_px(weight: f32) -> f32 {
@@ -274,55 +177,14 @@ mod tests {
 
     use super::*;
 
-    fn map(rows: u32, cols: u32, labels: Vec<u8>, observed: Vec<u8>) -> BevMap {
-        BevMap { rows, cols, resolution_m: 0.1, labels, observed, ..Default::default() }
-    }
-
     #[test]
-    fn error_map_marks_unobserved_correct_and_wrong() {
-        let gt = map(2, 2, vec![1, 2, 3, 4], vec![1, 1, 0, 1]);
-        let pred = map(2, 2, vec![1, 5, 3, 4], vec![]);
-        assert_eq!(
-            bev_error(&gt, &pred).unwrap(),
-            vec![ERROR_CORRECT, ERROR_WRONG, ERROR_UNOBSERVED, ERROR_CORRECT]
-        );
-        let matrix = bev_confusion(&gt, &pred).unwrap();
-        assert_eq!(matrix.total(), 3);
-        assert_eq!(matrix.count(2, 5), 1);
+    fn scores_read_acc_and_miou_off_the_matrix() {
+        let mut matrix = ConfusionMatrix::default();
+        matrix.add_slices(&[1, 2, 4], &[1, 5, 4], None).unwrap();
         let s = scores(&matrix);
         assert!((s.acc - 2.0 / 3.0).abs() < 1e-12);
         // Classes 1 and 4 are perfect, 2 and 5 have IoU 0: mean over the four classes that occur.
         assert!((s.m_iou - 0.5).abs() < 1e-12, "{s:?}");
-    }
-
-    #[test]
-    fn mismatched_maps_are_errors_not_panics() {
-        let gt = map(2, 2, vec![1, 2, 3, 4], vec![]);
-        assert!(bev_error(&gt, &map(2, 3, vec![0; 6], vec![])).is_err());
-        assert!(bev_error(&gt, &map(2, 2, vec![0; 3], vec![])).is_err());
-        assert!(bev_error(&map(2, 2, vec![0; 4], vec![1; 3]), &gt).is_err());
-        assert!(bev_confusion(&gt, &map(2, 2, vec![0, 0, 0, 99], vec![])).is_err());
-        assert_eq!(checked_labels(&map(0, 0, vec![], vec![])), None);
-    }
-
-    #[test]
-    fn ground_truth_on_a_finer_grid_is_compared_on_the_prediction_grid() {
-        // 4x4 ground truth at 0.1 m (left half class 1, right half class 2, last cell unobserved)
-        // against a 2x2 prediction at 0.2 m covering the same 0.4 m square.
-        let labels = (0..16).map(|k| if k % 4 < 2 { 1 } else { 2 }).collect();
-        let mut observed = vec![1u8; 16];
-        observed[15] = 0;
-        let gt = map(4, 4, labels, observed);
-        let pred = BevMap { resolution_m: 0.2, ..map(2, 2, vec![1, 1, 1, 2], vec![]) };
-        let on_pred = gt_on_pred_grid(&gt, &pred).unwrap();
-        assert_eq!((on_pred.rows, on_pred.cols), (2, 2));
-        assert_eq!(on_pred.labels, vec![1, 2, 1, 2]);
-        assert_eq!(
-            bev_error(&on_pred, &pred).unwrap(),
-            vec![ERROR_CORRECT, ERROR_WRONG, ERROR_CORRECT, ERROR_UNOBSERVED]
-        );
-        assert!(matches!(gt_on_pred_grid(&gt, &gt).unwrap(), std::borrow::Cow::Borrowed(_)));
-        assert!(gt_on_pred_grid(&gt, &BevMap { resolution_m: f32::NAN, ..pred }).is_err());
     }
 
     #[test]
@@ -340,7 +202,7 @@ mod tests {
         // LiDAR 0.5 m below the camera, yawed by 90 deg: its +x is the camera's +y (left).
         let pano_from_lidar =
             Isometry3::new(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::new(0.0, 0.0, -0.5));
-        let layers = lidar_layers(&scan, 200, 100, &pano_from_lidar, 10.0).unwrap();
+        let layers = lidar_layers(&scan, 200, 100, &pano_from_lidar, (0.0, 10.0)).unwrap();
         assert_eq!(layers.points_in_lidar.positions_m, vec![[4.0, 0.0, 0.0], [0.0, 0.0, 0.5]]);
         assert_eq!(layers.on_pano.positions_px.len(), 1);
         let [u, v] = layers.on_pano.positions_px[0];
@@ -349,8 +211,8 @@ mod tests {
         let v_expected = 100.0 * (0.5 + (0.5f32 / 4.0).atan() / std::f32::consts::PI);
         assert!((v - v_expected).abs() < 1e-3, "{v} vs {v_expected}");
         let range = (16.0f32 + 0.25).sqrt();
-        assert_eq!(layers.on_pano.colours[0], range_colour(range, 10.0));
-        assert_eq!(layers.points_in_lidar.colours[1], range_colour(0.0, 10.0));
+        assert_eq!(layers.on_pano.colours[0], turbo_range(range, 0.0, 10.0));
+        assert_eq!(layers.points_in_lidar.colours[1], turbo_range(0.0, 0.0, 10.0));
     }
 
     #[test]

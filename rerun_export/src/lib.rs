@@ -13,7 +13,6 @@
 //! # Ok(()) }
 //! ```
 
-pub mod colormap;
 pub mod entities;
 pub mod error;
 pub mod export;

@@ -60,22 +60,13 @@ fn frame(width: u32, height: u32) -> Frame {
         observed: vec![1; n],
         ..Default::default()
     };
+    let pano = Panorama::Compressed { format: "jpeg".into(), data: jpeg(width, height), width, height };
     Frame {
-        index: 0,
-        stamp_ns: 1,
-        pano_stamp_ns: 1,
-        pano_frame_id: "pano".into(),
-        pano: Panorama::Compressed { format: "jpeg".into(), data: jpeg(width, height), width, height },
         scan: Some(LidarScan { stamp_ns: 1, frame_id: "livox_frame".into(), points }),
         pano_from_lidar: Some(Isometry3::new(DQuat::from_rotation_z(0.01), DVec3::new(0.05, 0.0, -0.13))),
         bev_gt: Some(bev.clone()),
         bev_pred: Some(bev),
-        sda: None,
-        lidar_offset_ns: None,
-        bev_gt_offset_ns: None,
-        bev_pred_offset_ns: None,
-        sda_offset_ns: None,
-        warnings: Vec::new(),
+        ..Frame::new(0, 1, Header { stamp_ns: 1, frame_id: "pano".into() }, pano)
     }
 }
 

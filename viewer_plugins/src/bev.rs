@@ -5,16 +5,15 @@
 use std::sync::Arc;
 
 use egui::{Color32, ColorImage, Pos2, Rect, Sense, Stroke, TextureOptions, Ui, pos2, vec2};
-use humanoidpano::classes::{class_name, class_rgb};
+use humanoidpano::classes::class_name;
+use pipeline::compare::{self, CompareError, MapRole};
 use recording::msgs::BevMap;
 use serde::{Deserialize, Serialize};
 
+use crate::colormap::{class_colour, error_colour};
 use crate::context::ViewerContext;
-use crate::view_frame::{ViewFrame, gt_on_grid_of};
+use crate::view_frame::ViewFrame;
 use crate::{ViewerPlugin, serde_settings};
-
-/// Largest grid drawn (cells); bigger maps are refused with a note rather than allocated.
-pub const MAX_CELLS: usize = 4 << 20;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -71,29 +70,10 @@ pub struct BevDrawables {
     pub observed_accuracy: Option<f64>,
 }
 
-const UNOBSERVED: Color32 = Color32::from_rgb(28, 28, 32);
-const AGREE: Color32 = Color32::from_rgb(40, 150, 70);
-const DISAGREE: Color32 = Color32::from_rgb(225, 50, 50);
-
-fn check_map(map: &BevMap) -> Result<(), String> {
-    let n = map.cell_count();
-    if n == 0 || n > MAX_CELLS {
-        return Err(format!("grid {}x{} is empty or above {MAX_CELLS} cells", map.rows, map.cols));
-    }
-    if map.labels.len() != n {
-        return Err(format!("{} labels for {n} cells", map.labels.len()));
-    }
-    if !map.observed.is_empty() && map.observed.len() != n {
-        return Err(format!("observed mask of {} for {n} cells", map.observed.len()));
-    }
-    Ok(())
-}
-
 fn class_image(map: &BevMap, dim_unobserved: bool) -> ColorImage {
     let pixels = (0..map.cell_count())
         .map(|k| {
-            let [r, g, b] = class_rgb(map.labels[k]);
-            let c = Color32::from_rgb(r, g, b);
+            let c = class_colour(map.labels[k]);
             if dim_unobserved && !map.is_observed(k) { c.gamma_multiply(0.3).to_opaque() } else { c }
         })
         .collect();
@@ -102,14 +82,14 @@ fn class_image(map: &BevMap, dim_unobserved: bool) -> ColorImage {
 
 /// Class images, error map and legend of the frame's BEV maps (pure).
 pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
-    let gt = frame.frame.bev_gt.as_ref().map(|m| (m, check_map(m)));
-    let pred = frame.frame.bev_pred.as_ref().map(|m| (m, check_map(m)));
+    let gt = frame.frame.bev_gt.as_ref().map(|m| (m, compare::check_map(m, MapRole::GroundTruth)));
+    let pred = frame.frame.bev_pred.as_ref().map(|m| (m, compare::check_map(m, MapRole::Prediction)));
     let mut out = BevDrawables::default();
     // Cells are picked on the prediction's grid: the model's queries (and SDA traces) live there.
     if let Some((m, _)) = pred.as_ref().or(gt.as_ref()) {
         (out.rows, out.cols, out.resolution_m) = (m.rows, m.cols, m.resolution_m);
     }
-    let panel = |kind, map: &Option<(&BevMap, Result<(), String>)>, missing: &str| match map {
+    let panel = |kind, map: &Option<(&BevMap, Result<(), CompareError>)>, missing: &str| match map {
         None => BevPanel { kind, image: None, note: Some(missing.into()) },
         Some((_, Err(why))) => BevPanel { kind, image: None, note: Some(format!("malformed map: {why}")) },
         Some((m, Ok(()))) => {
@@ -119,39 +99,24 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
     out.panels.push(panel(
         PanelKind::Predicted,
         &pred,
-        "no prediction in this frame (run `hpano infer` or pass --weights)",
+        "no prediction in this frame (`hpano infer FILE --weights W --out OUT.mcap` writes one; open OUT.mcap)",
     ));
     out.panels.push(panel(PanelKind::GroundTruth, &gt, "no ground truth in this frame"));
     if settings.show_error {
-        let resampled = match (&gt, &pred) {
-            (Some((g, Ok(()))), Some((p, Ok(())))) => Some(gt_on_grid_of(g, p)),
-            _ => None,
-        };
-        let error = match (&resampled, &pred) {
-            (Some(Ok(g)), Some((p, _))) => {
-                let (mut agree, mut observed) = (0usize, 0usize);
-                let pixels = (0..g.cell_count())
-                    .map(|k| {
-                        if !g.is_observed(k) {
-                            return UNOBSERVED;
-                        }
-                        observed += 1;
-                        if g.labels[k] == p.labels[k] {
-                            agree += 1;
-                            AGREE
-                        } else {
-                            DISAGREE
-                        }
-                    })
-                    .collect();
-                out.observed_accuracy = (observed > 0).then(|| agree as f64 / observed as f64);
-                BevPanel {
-                    kind: PanelKind::Error,
-                    image: Some(Arc::new(ColorImage::new([g.cols as usize, g.rows as usize], pixels))),
-                    note: None,
+        let error = match (&gt, &pred) {
+            (Some((g, Ok(()))), Some((p, Ok(())))) => match compare::error_map(g, p) {
+                Ok(cells) => {
+                    out.observed_accuracy = compare::observed_accuracy(&cells);
+                    let pixels = cells.into_iter().map(error_colour).collect();
+                    let size = [p.cols as usize, p.rows as usize];
+                    BevPanel {
+                        kind: PanelKind::Error,
+                        image: Some(Arc::new(ColorImage::new(size, pixels))),
+                        note: None,
+                    }
                 }
-            }
-            (Some(Err(why)), _) => BevPanel { kind: PanelKind::Error, image: None, note: Some(why.clone()) },
+                Err(why) => BevPanel { kind: PanelKind::Error, image: None, note: Some(why.to_string()) },
+            },
             _ => BevPanel { kind: PanelKind::Error, image: None, note: Some("needs both maps".into()) },
         };
         out.panels.push(error);
@@ -366,9 +331,8 @@ impl ViewerPlugin for BevPlugin {
         if settings.show_legend {
             ui.horizontal_wrapped(|ui| {
                 for &k in &d.legend {
-                    let [r, g, b] = class_rgb(k);
                     let (rect, _) = ui.allocate_exact_size(vec2(10.0, 10.0), Sense::hover());
-                    ui.painter().rect_filled(rect, 2.0, Color32::from_rgb(r, g, b));
+                    ui.painter().rect_filled(rect, 2.0, class_colour(k));
                     ui.label(class_name(k).unwrap_or("?"));
                 }
             });
@@ -415,20 +379,13 @@ mod tests {
         assert_eq!((d.rows, d.cols), (2, 2));
         assert_eq!(d.panels.len(), 3);
         let error = d.panels[2].image.as_ref().unwrap();
-        assert_eq!(error.pixels, [AGREE, DISAGREE, AGREE, UNOBSERVED]);
+        use humanoidpano::metrics::ErrorCell::{Correct, Unobserved, Wrong};
+        assert_eq!(error.pixels, [Correct, Wrong, Correct, Unobserved].map(error_colour));
         assert_eq!(d.observed_accuracy, Some(2.0 / 3.0));
         assert_eq!(d.legend, [1, 2, 3, 4, 5, 9]);
         let gt = d.panels[1].image.as_ref().unwrap();
-        let [r, g, b] = class_rgb(1);
-        assert_eq!(gt.pixels[0], Color32::from_rgb(r, g, b));
-        assert_ne!(
-            gt.pixels[3],
-            {
-                let [r, g, b] = class_rgb(4);
-                Color32::from_rgb(r, g, b)
-            },
-            "unobserved is dimmed"
-        );
+        assert_eq!(gt.pixels[0], class_colour(1));
+        assert_ne!(gt.pixels[3], class_colour(4), "unobserved is dimmed");
     }
 
     #[test]

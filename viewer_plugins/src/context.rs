@@ -1,6 +1,8 @@
 //! What every plugin is handed each UI frame: the current decoded frame, the timeline, the shared
 //! selection and recording-wide summaries. Owns no data loading; the app fills it in.
 
+use std::sync::Arc;
+
 use recording::msgs::generic::FieldTree;
 
 use crate::texture::TextureCache;
@@ -97,11 +99,12 @@ pub struct TopicRow {
 }
 
 /// The message the topics view asked for, decoded by the app into a generic field tree.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct InspectedMessage {
     pub topic: String,
     pub log_time_ns: u64,
-    pub tree: Result<FieldTree, String>,
+    /// The tree, or why the message could not be read or decoded (shared: the view keeps a copy).
+    pub tree: Result<FieldTree, Arc<recording::Error>>,
 }
 
 /// Recording-wide summaries the app computes in the background.

@@ -11,6 +11,7 @@ pub mod colormap;
 pub mod context;
 pub mod jobs;
 pub mod metrics;
+pub mod pano_view;
 pub mod panorama;
 pub mod sda;
 pub mod sphere;

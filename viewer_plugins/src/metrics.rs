@@ -4,11 +4,11 @@
 
 use egui::{Color32, Rect, Sense, Ui, pos2, vec2};
 use egui_plot::{Line, Plot, PlotPoints, Points, VLine};
-use humanoidpano::classes::{NUM_CLASSES, class_name, class_rgb};
+use humanoidpano::classes::{NUM_CLASSES, class_name};
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use serde::{Deserialize, Serialize};
 
-use crate::colormap::turbo;
+use crate::colormap::{class_colour, turbo};
 use crate::context::{ViewerContext, clicked_plot_x};
 use crate::view_frame::FrameScore;
 use crate::{ViewerPlugin, serde_settings};
@@ -190,9 +190,8 @@ fn iou_bars(ui: &mut Ui, m: &Metrics) {
             let (rect, _) =
                 ui.allocate_exact_size(vec2(ui.available_width().min(160.0), row_h), Sense::hover());
             ui.painter().rect_filled(rect, 0.0, Color32::from_gray(40));
-            let [r, g, b] = class_rgb(k as u8);
             let bar = Rect::from_min_size(rect.min, vec2(rect.width() * iou as f32, rect.height()));
-            ui.painter().rect_filled(bar, 0.0, Color32::from_rgb(r, g, b));
+            ui.painter().rect_filled(bar, 0.0, class_colour(k as u8));
             ui.label(egui::RichText::new(format!("{:.0}", iou * 100.0)).size(10.0));
         });
     }

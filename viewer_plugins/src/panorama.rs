@@ -2,14 +2,16 @@
 //! (turbo by range or intensity, z-buffer occlusion), zoom/pan across the seam, hover readout, SDA samples.
 //! Must not decode images or read files: the frame arrives decoded.
 
-use egui::{Color32, Mesh, Pos2, Rect, Sense, Stroke, Ui, Vec2, pos2, vec2};
+use egui::{Color32, Pos2, Sense, Stroke, Ui, vec2};
 use humanoidpano::projection::{ProjectedPoint, ProjectionOptions, Projector, rasterise_depth};
 use humanoidpano::{Equirect, image::DepthImage};
 use serde::{Deserialize, Serialize};
 
 use crate::colormap::{legend, turbo_range};
 use crate::context::{HoveredPoint, ViewerContext};
-use crate::sda::{QueryGeometry, head_colour, layer_to_show, query_geometry};
+use crate::pano_view;
+pub use crate::pano_view::{PanoMapping, PanoView};
+use crate::sda::{QueryGeometry, ShownQueries, head_colour, sample_radius, shown_queries};
 use crate::view_frame::ViewFrame;
 use crate::{ViewerPlugin, serde_settings};
 
@@ -47,8 +49,8 @@ impl Default for PanoramaSettings {
             color_by: ColorBy::Range,
             point_size: 3.0,
             opacity: 0.9,
-            min_range_m: 0.1,
-            max_range_m: 20.0,
+            min_range_m: humanoidpano::palette::RANGE_LIMITS_M.0,
+            max_range_m: humanoidpano::palette::RANGE_LIMITS_M.1,
             occlusion: true,
             occlusion_cell_px: 4,
             show_sda: true,
@@ -82,16 +84,14 @@ pub struct PanoramaDrawables {
     pub occluded: usize,
     /// Why there are no points, when there are none to show.
     pub points_note: Option<String>,
-    /// Every traced query of the shown layer (the UI picks the selected cell's).
-    pub sda: Vec<QueryGeometry>,
-    pub sda_note: Option<String>,
-    pub num_heads: u32,
+    /// Every traced query of the shown layer (the UI picks the selected cell's), or why there are none.
+    pub sda: ShownQueries,
 }
 
 impl PanoramaDrawables {
     /// The SDA query of `cell`, if traced.
     pub fn sda_of(&self, cell: (u32, u32)) -> Option<&QueryGeometry> {
-        self.sda.iter().find(|q| q.cell == cell)
+        self.sda.queries.iter().find(|q| q.cell == cell)
     }
 }
 
@@ -121,25 +121,7 @@ pub fn prepare(frame: &ViewFrame, settings: &PanoramaSettings) -> PanoramaDrawab
             }
         }
     }
-    match &frame.frame.sda {
-        None => {
-            out.sda_note = Some("no SDA trace in this frame (run `hpano infer` or pass --weights)".into())
-        }
-        Some(trace) => {
-            out.num_heads = trace.num_heads;
-            match layer_to_show(trace, settings.sda_layer) {
-                None => out.sda_note = Some("the SDA trace holds no queries".into()),
-                Some(layer) => {
-                    out.sda = trace
-                        .queries
-                        .iter()
-                        .filter(|q| q.layer == layer)
-                        .map(|q| query_geometry(trace, q, frame.pano_size))
-                        .collect();
-                }
-            }
-        }
-    }
+    out.sda = shown_queries(frame.frame.sda.as_ref(), settings.sda_layer, frame.pano_size);
     out
 }
 
@@ -201,62 +183,6 @@ fn project_points(
     }
     if out.points.is_empty() {
         out.points_note = Some(format!("none of {} points fall in the range limits", projected.len()));
-    }
-}
-
-/// The zoom / pan state, in recorded-panorama pixels (the centre column wraps).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct PanoView {
-    pub zoom: f32,
-    /// View centre as fractions of width and height.
-    pub centre: [f32; 2],
-}
-
-impl Default for PanoView {
-    fn default() -> Self {
-        Self { zoom: 1.0, centre: [0.5, 0.5] }
-    }
-}
-
-/// Screen mapping of one paint: pano pixel (u + k W, v) <-> screen.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PanoMapping {
-    pub rect: Rect,
-    pub size: Vec2,
-    /// Screen points per pano pixel.
-    pub scale: f32,
-    pub centre_px: Vec2,
-}
-
-impl PanoMapping {
-    pub fn new(rect: Rect, pano_size: [u32; 2], view: &PanoView) -> Self {
-        let size = vec2(pano_size[0].max(1) as f32, pano_size[1].max(1) as f32);
-        let fit = (rect.width() / size.x).min(rect.height() / size.y).max(1e-6);
-        let scale = fit * view.zoom.max(1.0);
-        let half_visible_v = rect.height() / scale / 2.0;
-        // Rows clamp: keep the image covering the view vertically when it can.
-        let cv = (view.centre[1] * size.y)
-            .clamp(half_visible_v.min(size.y / 2.0), (size.y - half_visible_v).max(size.y / 2.0));
-        Self { rect, size, scale, centre_px: vec2(view.centre[0] * size.x, cv) }
-    }
-
-    pub fn to_screen(&self, u: f32, v: f32) -> Pos2 {
-        self.rect.center() + (vec2(u, v) - self.centre_px) * self.scale
-    }
-
-    /// Pano pixel (u wrapped into [0, W)) under a screen position.
-    pub fn to_pano(&self, pos: Pos2) -> (f32, f32) {
-        let p = self.centre_px + (pos - self.rect.center()) / self.scale;
-        (p.x.rem_euclid(self.size.x), p.y)
-    }
-
-    /// The copies k (u + k W) that intersect the view.
-    pub fn copies(&self) -> std::ops::RangeInclusive<i32> {
-        let half = self.rect.width() / self.scale / 2.0;
-        let first = ((self.centre_px.x - half) / self.size.x).floor() as i32;
-        let last = ((self.centre_px.x + half) / self.size.x).floor() as i32;
-        first..=last
     }
 }
 
@@ -338,82 +264,14 @@ impl ViewerPlugin for PanoramaPlugin {
         let settings = self.settings.clone();
         let mut view = self.view;
         let drawables = self.drawables(frame);
-        ui.horizontal_wrapped(|ui| {
-            if settings.show_points {
-                match &drawables.points_note {
-                    Some(note) => {
-                        ui.label(note);
-                    }
-                    None => {
-                        let (label, unit) = match settings.color_by {
-                            ColorBy::Range => ("range", " m"),
-                            ColorBy::Intensity => ("intensity", ""),
-                        };
-                        legend(ui, label, drawables.color_range.0, drawables.color_range.1, unit);
-                        ui.label(format!(
-                            "{} of {} points ({} occluded, {} outside range)",
-                            drawables.points.len(),
-                            drawables.scan_points,
-                            drawables.occluded,
-                            drawables.outside_range
-                        ));
-                    }
-                }
-            }
-            if let Some(note) = &drawables.sda_note {
-                ui.label(note);
-            }
-        });
+        status_line(ui, &settings, drawables);
         let readout_height = 2.0 * ui.text_style_height(&egui::TextStyle::Body) + 4.0;
         let size = ui.available_size() - vec2(0.0, readout_height);
         let (rect, response) = ui.allocate_exact_size(size.max(vec2(64.0, 32.0)), Sense::click_and_drag());
-        // Zoom about the cursor, drag to pan (columns wrap), double-click resets.
-        if response.hovered() {
-            let (scroll, zoom_delta) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
-            let factor = zoom_delta * (scroll / 200.0).exp();
-            if factor != 1.0
-                && let Some(pointer) = response.hover_pos()
-            {
-                let before = PanoMapping::new(rect, drawables.pano_size, &view);
-                let anchor = before.centre_px + (pointer - rect.center()) / before.scale;
-                view.zoom = (view.zoom * factor).clamp(1.0, 64.0);
-                let after = PanoMapping::new(rect, drawables.pano_size, &view);
-                let centre = anchor - (pointer - rect.center()) / after.scale;
-                view.centre = [centre.x / after.size.x, centre.y / after.size.y];
-            }
-        }
-        if response.dragged() {
-            let m = PanoMapping::new(rect, drawables.pano_size, &view);
-            let delta = response.drag_delta() / m.scale;
-            view.centre[0] = (view.centre[0] - delta.x / m.size.x).rem_euclid(1.0);
-            view.centre[1] = (view.centre[1] - delta.y / m.size.y).clamp(0.0, 1.0);
-        }
-        if response.double_clicked() {
-            view = PanoView::default();
-        }
+        pano_view::interact(ui, &response, drawables.pano_size, &mut view);
         let mapping = PanoMapping::new(rect, drawables.pano_size, &view);
         let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_gray(20));
-        for k in mapping.copies() {
-            let offset = k as f32 * mapping.size.x;
-            let image_rect = Rect::from_two_pos(
-                mapping.to_screen(offset, 0.0),
-                mapping.to_screen(offset + mapping.size.x, mapping.size.y),
-            );
-            match &texture {
-                Some(t) => {
-                    painter.image(
-                        t.id(),
-                        image_rect,
-                        Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
-                        Color32::WHITE,
-                    );
-                }
-                None => {
-                    painter.rect_filled(image_rect, 0.0, Color32::from_gray(40));
-                }
-            }
-        }
+        pano_view::paint_image(&painter, &mapping, texture.as_ref());
         if texture.is_none() {
             let why = frame.pano_error.as_deref().unwrap_or("panorama not decoded");
             painter.text(
@@ -425,21 +283,8 @@ impl ViewerPlugin for PanoramaPlugin {
             );
         }
         if settings.show_points {
-            let mut mesh = Mesh::default();
-            let half = settings.point_size / 2.0;
-            for k in mapping.copies() {
-                let offset = k as f32 * mapping.size.x;
-                for p in &drawables.points {
-                    let c = mapping.to_screen(p.u + offset, p.v);
-                    if rect.expand(half).contains(c) {
-                        mesh.add_colored_rect(
-                            Rect::from_center_size(c, Vec2::splat(settings.point_size)),
-                            p.color,
-                        );
-                    }
-                }
-            }
-            painter.add(mesh);
+            let squares = drawables.points.iter().map(|p| (p.u, p.v, p.color));
+            pano_view::paint_squares(&painter, &mapping, squares, settings.point_size);
         }
         if settings.show_sda
             && let Some(cell) = ctx.selection.bev_cell
@@ -447,46 +292,86 @@ impl ViewerPlugin for PanoramaPlugin {
         {
             paint_sda(&painter, &mapping, q);
         }
-        // Hover readout: pixel, longitude / latitude, nearest point.
         let mut readout = String::from("hover the panorama for pixel, longitude/latitude and point readout");
         let mut hovered = None;
         if let Some(pos) = response.hover_pos() {
-            let (u, v) = mapping.to_pano(pos);
-            let equirect = Equirect::new(drawables.pano_size[0].max(1), drawables.pano_size[1].max(1));
-            let lon = equirect.u_to_phi(u as f64).to_degrees();
-            let lat = equirect.v_to_lat(v as f64).to_degrees();
-            readout = format!("pixel ({u:.1}, {v:.1})  lon {lon:.2}°  lat {lat:.2}°");
-            if settings.show_points
-                && let Some((p, dist)) = nearest_point(&drawables.points, &mapping, pos)
-                && dist <= settings.point_size.max(6.0)
-                && let Some(lidar) =
-                    frame.frame.scan.as_ref().and_then(|s| s.points.get(p.scan_index as usize))
-            {
-                let xyz = lidar.position;
-                let frame_id = frame.frame.scan.as_ref().map_or("", |s| s.frame_id.as_str());
-                readout.push_str(&format!(
-                    "\npoint #{}: range {:.2} m, xyz ({:.2}, {:.2}, {:.2}) in {frame_id}, intensity {:.0}",
-                    p.scan_index, p.range_m, xyz.x, xyz.y, xyz.z, p.intensity
-                ));
-                hovered = Some(HoveredPoint {
-                    index: p.scan_index as usize,
-                    point_in_lidar: xyz.to_array(),
-                    range_m: p.range_m,
-                });
-                painter.circle_stroke(
-                    mapping.to_screen(p.u, p.v),
-                    settings.point_size + 2.0,
-                    Stroke::new(1.5, Color32::WHITE),
-                );
-            }
+            (readout, hovered) = hover_readout(&painter, &mapping, pos, frame, drawables, &settings);
             if response.clicked() {
-                ctx.selection.pano_pixel = Some((u, v));
+                ctx.selection.pano_pixel = Some(mapping.to_pano(pos));
             }
         }
         ctx.selection.hovered_point = hovered;
         ui.label(readout);
         self.view = view;
     }
+}
+
+/// The line above the image: the colour legend and point counts (or why there are none), the SDA note.
+fn status_line(ui: &mut Ui, settings: &PanoramaSettings, drawables: &PanoramaDrawables) {
+    ui.horizontal_wrapped(|ui| {
+        if settings.show_points {
+            match &drawables.points_note {
+                Some(note) => {
+                    ui.label(note);
+                }
+                None => {
+                    let (label, unit) = match settings.color_by {
+                        ColorBy::Range => ("range", " m"),
+                        ColorBy::Intensity => ("intensity", ""),
+                    };
+                    legend(ui, label, drawables.color_range.0, drawables.color_range.1, unit);
+                    ui.label(format!(
+                        "{} of {} points ({} occluded, {} outside range)",
+                        drawables.points.len(),
+                        drawables.scan_points,
+                        drawables.occluded,
+                        drawables.outside_range
+                    ));
+                }
+            }
+        }
+        if let Some(note) = &drawables.sda.note {
+            ui.label(note);
+        }
+    });
+}
+
+/// The readout under the cursor at `pos` (pixel, longitude / latitude, and the nearest drawn point, which is
+/// ringed), and that point.
+fn hover_readout(
+    painter: &egui::Painter,
+    mapping: &PanoMapping,
+    pos: Pos2,
+    frame: &ViewFrame,
+    drawables: &PanoramaDrawables,
+    settings: &PanoramaSettings,
+) -> (String, Option<HoveredPoint>) {
+    let (u, v) = mapping.to_pano(pos);
+    let equirect = Equirect::new(drawables.pano_size[0].max(1), drawables.pano_size[1].max(1));
+    let lon = equirect.u_to_phi(u as f64).to_degrees();
+    let lat = equirect.v_to_lat(v as f64).to_degrees();
+    let mut readout = format!("pixel ({u:.1}, {v:.1})  lon {lon:.2}°  lat {lat:.2}°");
+    let scan = frame.frame.scan.as_ref();
+    let Some((p, lidar)) = nearest_point(&drawables.points, mapping, pos)
+        .filter(|&(_, dist)| settings.show_points && dist <= settings.point_size.max(6.0))
+        .and_then(|(p, _)| Some((p, scan?.points.get(p.scan_index as usize)?)))
+    else {
+        return (readout, None);
+    };
+    let xyz = lidar.position;
+    let frame_id = scan.map_or("", |s| s.frame_id.as_str());
+    readout.push_str(&format!(
+        "\npoint #{}: range {:.2} m, xyz ({:.2}, {:.2}, {:.2}) in {frame_id}, intensity {:.0}",
+        p.scan_index, p.range_m, xyz.x, xyz.y, xyz.z, p.intensity
+    ));
+    painter.circle_stroke(
+        mapping.to_screen(p.u, p.v),
+        settings.point_size + 2.0,
+        Stroke::new(1.5, Color32::WHITE),
+    );
+    let hovered =
+        HoveredPoint { index: p.scan_index as usize, point_in_lidar: xyz.to_array(), range_m: p.range_m };
+    (readout, Some(hovered))
 }
 
 /// The drawn point nearest to `pos` (any wrap copy) and its screen distance.
@@ -520,11 +405,9 @@ fn paint_sda(painter: &egui::Painter, mapping: &PanoMapping, q: &QueryGeometry) 
         painter.circle_stroke(s, 6.0, Stroke::new(2.0, Color32::WHITE));
         painter.circle_filled(s_prime, 3.0, Color32::WHITE);
         for sample in &q.samples {
-            let radius = 2.0 + 10.0 * sample.weight.clamp(0.0, 1.0).sqrt();
-            let c = at(sample.pano_uv);
             painter.circle(
-                c,
-                radius,
+                at(sample.pano_uv),
+                sample_radius(sample.weight),
                 head_colour(sample.head).gamma_multiply(0.75),
                 Stroke::new(1.0, Color32::BLACK),
             );
@@ -540,37 +423,24 @@ pub(crate) mod tests {
     use humanoidpano::{Isometry3, LidarPoint, LidarScan};
     use recording::frames::{Frame, Panorama};
     use recording::image_decode::Rgb8Image;
+    use recording::msgs::Header;
 
     pub(crate) fn frame_with(points: &[[f32; 3]], pano_from_lidar: Option<Isometry3>) -> ViewFrame {
         let (w, h) = (64u32, 32u32);
+        let pano = Panorama::Raw(Rgb8Image { width: w, height: h, data: vec![100; (w * h * 3) as usize] });
+        let points = points
+            .iter()
+            .enumerate()
+            .map(|(k, p)| LidarPoint {
+                position: Vec3::from_array(*p),
+                intensity: k as f32 * 10.0,
+                time_offset_ns: 0,
+            })
+            .collect();
         let frame = Frame {
-            index: 0,
-            stamp_ns: 5,
-            pano_stamp_ns: 5,
-            pano_frame_id: "pano".into(),
-            pano: Panorama::Raw(Rgb8Image { width: w, height: h, data: vec![100; (w * h * 3) as usize] }),
-            scan: Some(LidarScan {
-                stamp_ns: 5,
-                frame_id: "livox_frame".into(),
-                points: points
-                    .iter()
-                    .enumerate()
-                    .map(|(k, p)| LidarPoint {
-                        position: Vec3::from_array(*p),
-                        intensity: k as f32 * 10.0,
-                        time_offset_ns: 0,
-                    })
-                    .collect(),
-            }),
+            scan: Some(LidarScan { stamp_ns: 5, frame_id: "livox_frame".into(), points }),
             pano_from_lidar,
-            bev_gt: None,
-            bev_pred: None,
-            sda: None,
-            lidar_offset_ns: None,
-            bev_gt_offset_ns: None,
-            bev_pred_offset_ns: None,
-            sda_offset_ns: None,
-            warnings: vec![],
+            ..Frame::new(0, 5, Header { stamp_ns: 5, frame_id: "pano".into() }, pano)
         };
         ViewFrame::decode(frame, 4096)
     }
@@ -589,7 +459,7 @@ pub(crate) mod tests {
         assert!((d.points[1].u - 16.0).abs() < 1e-3);
         assert_eq!(d.points[0].range_m, 2.0);
         assert_ne!(d.points[0].color, d.points[1].color, "different ranges, different colours");
-        assert!(d.sda_note.is_some(), "a frame without a trace says so");
+        assert!(d.sda.note.is_some(), "a frame without a trace says so");
         assert!(d.points_note.is_none());
     }
 
@@ -622,19 +492,5 @@ pub(crate) mod tests {
             frame_with(&[[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, -2.0, 0.0]], Some(Isometry3::IDENTITY));
         let d = prepare(&frame, &PanoramaSettings { color_by: ColorBy::Intensity, ..Default::default() });
         assert_eq!(d.color_range, (0.0, 20.0));
-    }
-
-    #[test]
-    fn mapping_wraps_columns_and_round_trips() {
-        let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(200.0, 100.0));
-        let view = PanoView { zoom: 2.0, centre: [0.0, 0.5] };
-        let m = PanoMapping::new(rect, [400, 200], &view);
-        assert_eq!(m.copies(), -1..=0, "centred on the seam, both sides show");
-        let (u, v) = m.to_pano(pos2(150.0, 50.0));
-        assert!((u - 50.0).abs() < 1e-3 && (v - 100.0).abs() < 1e-3);
-        let (u, _) = m.to_pano(pos2(50.0, 50.0));
-        assert!((u - 350.0).abs() < 1e-3, "left of the seam is the last columns");
-        let back = m.to_screen(350.0 - 400.0, 100.0);
-        assert!((back.x - 50.0).abs() < 1e-3);
     }
 }

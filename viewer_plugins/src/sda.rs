@@ -5,20 +5,45 @@ use glam::DVec3;
 use humanoidpano::{Equirect, SphericalCoords};
 use recording::msgs::{SdaQuery, SdaTrace};
 
-/// Distinct colours for attention heads (head k uses entry k modulo the length).
-pub const HEAD_COLOURS: [egui::Color32; 8] = [
-    egui::Color32::from_rgb(255, 80, 80),
-    egui::Color32::from_rgb(80, 200, 255),
-    egui::Color32::from_rgb(255, 220, 60),
-    egui::Color32::from_rgb(190, 110, 255),
-    egui::Color32::from_rgb(90, 255, 140),
-    egui::Color32::from_rgb(255, 150, 40),
-    egui::Color32::from_rgb(255, 120, 220),
-    egui::Color32::from_rgb(230, 230, 230),
-];
+/// Head colours are the shared palette's (the Rerun export uses the same).
+pub use crate::colormap::head_colour;
 
-pub fn head_colour(head: usize) -> egui::Color32 {
-    HEAD_COLOURS[head % HEAD_COLOURS.len()]
+/// Why a frame has no SDA drawing: it carries no trace (`hpano infer` writes them).
+pub const NO_TRACE_NOTE: &str =
+    "no SDA trace in this frame (`hpano infer FILE --weights W --out OUT.mcap` writes one; open OUT.mcap)";
+
+/// Radius of a sample's marker, screen points: its area grows with the attention weight.
+pub fn sample_radius(weight: f32) -> f32 {
+    2.0 + 10.0 * weight.clamp(0.0, 1.0).sqrt()
+}
+
+/// The traced queries of the layer a view shows, read for drawing, or why there are none.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShownQueries {
+    pub queries: Vec<QueryGeometry>,
+    /// Heads of the trace (0 without one).
+    pub num_heads: u32,
+    pub note: Option<String>,
+}
+
+/// Every query of `trace`'s layer `wanted` (or its last layer) against a panorama of `pano_size`.
+pub fn shown_queries(trace: Option<&SdaTrace>, wanted: Option<u32>, pano_size: [u32; 2]) -> ShownQueries {
+    let Some(trace) = trace else {
+        return ShownQueries { note: Some(NO_TRACE_NOTE.into()), ..Default::default() };
+    };
+    let mut out = ShownQueries { num_heads: trace.num_heads, ..Default::default() };
+    match layer_to_show(trace, wanted) {
+        None => out.note = Some("the SDA trace holds no queries".into()),
+        Some(layer) => {
+            out.queries = trace
+                .queries
+                .iter()
+                .filter(|q| q.layer == layer)
+                .map(|q| query_geometry(trace, q, pano_size))
+                .collect();
+        }
+    }
+    out
 }
 
 /// The layer to show: `wanted` when the trace has it, else the last layer present.
@@ -139,6 +164,17 @@ mod tests {
         assert!(query_of_cell(&t, 1, (1, 2)).is_some());
         assert!(query_of_cell(&t, 1, (2, 1)).is_none());
         assert_eq!(layer_to_show(&SdaTrace::default(), None), None);
+    }
+
+    #[test]
+    fn shown_queries_pick_the_layer_or_explain() {
+        let t = trace();
+        let shown = shown_queries(Some(&t), None, [640, 320]);
+        assert_eq!((shown.queries.len(), shown.num_heads, shown.note), (1, 2, None));
+        assert_eq!(shown.queries[0].layer, 1);
+        assert_eq!(shown_queries(None, None, [640, 320]).note.as_deref(), Some(NO_TRACE_NOTE));
+        assert!(shown_queries(Some(&SdaTrace::default()), None, [640, 320]).note.is_some());
+        assert_eq!(sample_radius(1.0), 12.0);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use crate::context::ViewerContext;
-use crate::sda::{QueryGeometry, head_colour, layer_to_show, query_geometry};
+use crate::sda::{ShownQueries, head_colour, sample_radius, shown_queries};
 use crate::view_frame::ViewFrame;
 use crate::{ViewerPlugin, serde_settings};
 
@@ -72,9 +72,8 @@ pub struct SphereDrawables {
     pub mesh: SphereMesh,
     /// Latitude and longitude circles, as polylines of unit directions.
     pub grid: Vec<Vec<DVec3>>,
-    pub queries: Vec<QueryGeometry>,
-    pub num_heads: u32,
-    pub sda_note: Option<String>,
+    /// The traced queries of the shown layer, or why there are none.
+    pub sda: ShownQueries,
 }
 
 /// A UV sphere of `segments` longitudes (>= 8) whose texture coordinates follow `conventions.md`:
@@ -135,23 +134,7 @@ pub fn prepare(frame: &ViewFrame, settings: &SphereSettings) -> SphereDrawables 
         grid: grid_lines(settings.grid_step_deg),
         ..Default::default()
     };
-    match &frame.frame.sda {
-        None => out.sda_note = Some("no SDA trace in this frame".into()),
-        Some(trace) => {
-            out.num_heads = trace.num_heads;
-            match layer_to_show(trace, settings.sda_layer) {
-                None => out.sda_note = Some("the SDA trace holds no queries".into()),
-                Some(layer) => {
-                    out.queries = trace
-                        .queries
-                        .iter()
-                        .filter(|q| q.layer == layer)
-                        .map(|q| query_geometry(trace, q, frame.pano_size))
-                        .collect();
-                }
-            }
-        }
-    }
+    out.sda = shown_queries(frame.frame.sda.as_ref(), settings.sda_layer, frame.pano_size);
     out
 }
 
@@ -220,7 +203,7 @@ impl ViewerPlugin for SpherePlugin {
             return;
         };
         let texture = ctx.textures.pano(ui.ctx(), frame);
-        let heads = self.drawables(frame).num_heads as usize;
+        let heads = self.drawables(frame).sda.num_heads as usize;
         let s = &mut self.settings;
         if s.heads_shown.len() < heads {
             s.heads_shown.resize(heads, true);
@@ -245,8 +228,8 @@ impl ViewerPlugin for SpherePlugin {
         let settings = self.settings.clone();
         let drawables = self.drawables(frame);
         let selected =
-            ctx.selection.bev_cell.and_then(|cell| drawables.queries.iter().find(|q| q.cell == cell));
-        let status = match (&drawables.sda_note, ctx.selection.bev_cell, selected) {
+            ctx.selection.bev_cell.and_then(|cell| drawables.sda.queries.iter().find(|q| q.cell == cell));
+        let status = match (&drawables.sda.note, ctx.selection.bev_cell, selected) {
             (Some(note), _, _) => note.clone(),
             (None, None, _) => "click a BEV cell to show its SDA sampling".into(),
             (None, Some(cell), None) => format!("cell {cell:?} is not traced in this frame"),
@@ -307,7 +290,7 @@ impl ViewerPlugin for SpherePlugin {
             (0..=12).map(|k| a.lerp(b, k as f64 / 12.0).normalize_or(a)).collect()
         };
         if settings.show_field {
-            for q in &drawables.queries {
+            for q in &drawables.sda.queries {
                 polyline(
                     &arc(q.s_direction, q.s_prime_direction),
                     Stroke::new(1.0, Color32::from_rgb(255, 255, 120)),
@@ -328,10 +311,9 @@ impl ViewerPlugin for SpherePlugin {
                     continue;
                 }
                 let (c, depth) = camera.project(sample.direction);
-                let w = sample.weight.clamp(0.0, 1.0);
                 let (radius, alpha) = match settings.weight_style {
-                    WeightStyle::Size => (2.0 + 10.0 * w.sqrt(), 0.85),
-                    WeightStyle::Shade => (5.0, 0.15 + 0.85 * w),
+                    WeightStyle::Size => (sample_radius(sample.weight), 0.85),
+                    WeightStyle::Shade => (5.0, 0.15 + 0.85 * sample.weight.clamp(0.0, 1.0)),
                 };
                 let colour = head_colour(sample.head).gamma_multiply(alpha * behind(depth));
                 painter.circle(
@@ -390,7 +372,7 @@ mod tests {
     fn prepare_without_trace_explains() {
         let frame = crate::panorama::tests::frame_with(&[], None);
         let d = prepare(&frame, &SphereSettings::default());
-        assert!(d.queries.is_empty() && d.sda_note.is_some());
+        assert!(d.sda.queries.is_empty() && d.sda.note.is_some());
         assert!(!d.mesh.triangles.is_empty());
     }
 }

@@ -1,6 +1,8 @@
 //! Topics view: every channel with its type, encodings, count and rate, and the current message of the
 //! selected topic as a field tree (the generic `ros2msg` decoder's). The app decodes; this only shows.
 
+use std::sync::Arc;
+
 use egui::Ui;
 use recording::msgs::generic::{FieldTree, Value};
 use serde::{Deserialize, Serialize};
@@ -41,10 +43,10 @@ pub struct TreeLine {
     pub value: String,
 }
 
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct TopicsDrawables {
     pub lines: Vec<TopicLine>,
-    pub inspected: Option<Result<Vec<TreeLine>, String>>,
+    pub inspected: Option<Result<Vec<TreeLine>, Arc<recording::Error>>>,
 }
 
 /// A leaf's text, or a container's summary.
@@ -224,7 +226,7 @@ impl ViewerPlugin for TopicsPlugin {
                         }
                     }
                     Err(err) => {
-                        ui.colored_label(egui::Color32::LIGHT_RED, err);
+                        ui.colored_label(egui::Color32::LIGHT_RED, err.to_string());
                     }
                 });
             }
@@ -237,8 +239,6 @@ impl ViewerPlugin for TopicsPlugin {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::Arc;
-
     use super::*;
     use crate::context::{InspectedMessage, TopicRow};
     use recording::msgs::generic::{ArrayValue, Field};
@@ -299,7 +299,10 @@ mod tests {
             inspected: Some(InspectedMessage {
                 topic: "/tf_static".into(),
                 log_time_ns: 0,
-                tree: Err("bad".into()),
+                tree: Err(Arc::new(recording::Error::InvalidValue {
+                    what: "tf".into(),
+                    value: "bad".into(),
+                })),
             }),
             ..Default::default()
         };
@@ -307,7 +310,8 @@ mod tests {
         assert_eq!(d.lines.len(), 1);
         assert_eq!(d.lines[0].rate, "10.0 Hz");
         assert_eq!(d.lines[0].encodings, "cdr / ros2msg");
-        assert_eq!(d.inspected, Some(Err("bad".into())));
+        let inspected = d.inspected.map(|tree| tree.map_err(|e| e.to_string()));
+        assert_eq!(inspected, Some(Err("tf: invalid value bad".into())));
         assert_eq!(prepare(&info, &TopicsSettings::default()).lines[1].rate, "-");
     }
 }

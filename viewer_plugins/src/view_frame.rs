@@ -1,11 +1,11 @@
 //! The viewer's decoded frame: a `recording::frames::Frame` plus its panorama as texture-ready pixels
 //! (decoded once, downscaled under the GPU texture limit), and per-frame BEV scores. No I/O, no threads.
 
-use std::borrow::Cow;
 use std::sync::Arc;
 
 use egui::{Color32, ColorImage};
 use humanoidpano::metrics::ConfusionMatrix;
+use pipeline::compare::{self, CompareError};
 use recording::frames::Frame;
 use recording::msgs::BevMap;
 
@@ -98,21 +98,6 @@ pub fn rgb_to_texture(width: u32, height: u32, rgb: &[u8], max_side: usize) -> O
     Some(ColorImage::new([tw, th], pixels))
 }
 
-/// `gt` on the grid of `pred`, for comparing them cell by cell: `gt` itself when the grids agree, else
-/// [`BevMap::resampled_onto`] `pred`'s grid (nearest, as `hpano eval` scores a model whose grid differs from
-/// the recorded one). An error names grids that cannot be related (a resolution that is not positive).
-pub fn gt_on_grid_of<'a>(gt: &'a BevMap, pred: &BevMap) -> Result<Cow<'a, BevMap>, String> {
-    if (gt.rows, gt.cols, gt.resolution_m) == (pred.rows, pred.cols, pred.resolution_m) {
-        return Ok(Cow::Borrowed(gt));
-    }
-    gt.resampled_onto(pred).map(Cow::Owned).ok_or_else(|| {
-        format!(
-            "prediction grid {}x{} of {} m differs from ground truth {}x{} of {} m",
-            pred.rows, pred.cols, pred.resolution_m, gt.rows, gt.cols, gt.resolution_m
-        )
-    })
-}
-
 /// The BEV confusion of one frame (observed ground-truth cells only), for the metrics view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameScore {
@@ -122,29 +107,10 @@ pub struct FrameScore {
 }
 
 impl FrameScore {
-    /// Scores `pred` against `gt` (resampled onto `pred`'s grid when they differ, see [`gt_on_grid_of`]);
-    /// an error names the mismatch (grids, array lengths, class ids).
-    pub fn from_maps(index: usize, stamp_ns: u64, gt: &BevMap, pred: &BevMap) -> Result<Self, String> {
-        let gt = gt_on_grid_of(gt, pred)?;
-        let gt = gt.as_ref();
-        if (gt.rows, gt.cols) != (pred.rows, pred.cols) {
-            return Err(format!(
-                "prediction grid {}x{} differs from ground truth {}x{}",
-                pred.rows, pred.cols, gt.rows, gt.cols
-            ));
-        }
-        let n = gt.cell_count();
-        if gt.labels.len() != n || pred.labels.len() != n {
-            return Err(format!(
-                "label arrays hold {} / {} values for {n} cells",
-                gt.labels.len(),
-                pred.labels.len()
-            ));
-        }
-        let observed: Vec<bool> = (0..n).map(|k| gt.is_observed(k)).collect();
-        let mut confusion = ConfusionMatrix::default();
-        confusion.add_slices(&gt.labels, &pred.labels, Some(&observed)).map_err(|e| e.to_string())?;
-        Ok(Self { index, stamp_ns, confusion })
+    /// Scores `pred` against `gt` (resampled onto `pred`'s grid when they differ, see
+    /// [`pipeline::compare::gt_on_grid_of`]); an error names the mismatch (grids, array lengths, class ids).
+    pub fn from_maps(index: usize, stamp_ns: u64, gt: &BevMap, pred: &BevMap) -> Result<Self, CompareError> {
+        Ok(Self { index, stamp_ns, confusion: compare::confusion(gt, pred)? })
     }
 }
 
@@ -196,32 +162,19 @@ mod tests {
     }
 
     #[test]
-    fn ground_truth_is_resampled_onto_a_coarser_prediction_grid() {
-        // 4x4 cells of 0.5 m: row-major labels 0..16, the last row unobserved. The prediction's 2x2 cells of
-        // 1 m have centres (+-0.5, +-0.5), inside fine cells (1, 1), (1, 3), (3, 1), (3, 3).
-        let mut observed = vec![1u8; 16];
-        observed[12..].fill(0);
-        let gt = BevMap {
-            rows: 4,
-            cols: 4,
-            resolution_m: 0.5,
-            labels: (0..16).collect(),
-            observed,
-            ..Default::default()
-        };
+    fn frame_score_resamples_ground_truth_onto_the_prediction_grid() {
+        // 4x4 cells of 0.5 m against 2x2 of 1 m (the resampling itself is tested in pipeline::compare).
+        let gt =
+            BevMap { rows: 4, cols: 4, resolution_m: 0.5, labels: (0..16).collect(), ..Default::default() };
         let pred =
             BevMap { rows: 2, cols: 2, resolution_m: 1.0, labels: vec![5, 7, 13, 0], ..Default::default() };
-        let on_pred = gt_on_grid_of(&gt, &pred).unwrap();
-        assert_eq!((on_pred.rows, on_pred.cols), (2, 2));
-        assert_eq!(on_pred.labels, [5, 7, 13, 15]);
-        assert_eq!(on_pred.observed, [1, 1, 0, 0]);
-        assert!(matches!(gt_on_grid_of(&gt, &gt).unwrap(), Cow::Borrowed(_)));
-        assert_eq!(gt.cell_of(0.5, 0.5), Some((1, 1)));
-        assert_eq!(gt.cell_of(1.01, 0.0), None);
-        // Scored over the prediction's observed cells: (5, 5) and (7, 7) agree.
+        // Resampled ground truth is [5, 7, 13, 15]: three cells agree.
         let score = FrameScore::from_maps(0, 0, &gt, &pred).unwrap();
-        assert_eq!(score.confusion.total(), 2);
-        assert_eq!(score.confusion.count(5, 5) + score.confusion.count(7, 7), 2);
+        assert_eq!(score.confusion.total(), 4);
+        assert_eq!(
+            score.confusion.count(5, 5) + score.confusion.count(7, 7) + score.confusion.count(13, 13),
+            3
+        );
     }
 
     #[test]

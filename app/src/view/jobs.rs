@@ -1,6 +1,6 @@
 //! The viewer's service of the plugins' jobs (`viewer_plugins::jobs`): the calibration refinement, the drift
-//! run and the calibration files, each on a thread over the open recording, reporting through the job's
-//! status. Owns those threads and every file the plugins ask to write; the UI thread only hands jobs over.
+//! run and the calibration files, each on a `pipeline::jobs` thread over the open recording, reporting
+//! through the job's status. Owns every file the plugins ask to write; the UI thread only hands jobs over.
 
 #![cfg_attr(target_arch = "wasm32", allow(dead_code))]
 
@@ -10,22 +10,17 @@ use std::sync::Arc;
 use web_time::Instant;
 
 use humanoidpano::Isometry3;
-use humanoidpano::calib::cost::CostOptions;
-use humanoidpano::calib::drift::{frame_scores, track_drift};
-use humanoidpano::calib::{RefineOptions, delta_between, perturb};
-use recording::calib_export::{evenly_spaced, load_calib_frames, refine_recording, write_corrected_copy};
+use humanoidpano::calib::RefineOptions;
+use pipeline::calib::{
+    DriftOptions, ODOM_FRAME, drift_over_recording, evenly_spaced, refine_recording, write_corrected_copy,
+};
+use pipeline::jobs::{JobError, JobStatus};
 use recording::file::Recording;
 use recording::frames::{FrameIndex, Topics};
 use recording::tf::TfBuffer;
-use viewer_plugins::jobs::{CurvePoint, DriftPoint, Job, JobStatus, RefineReport};
+use viewer_plugins::jobs::{CurvePoint, DriftPoint, Job, RefineReport};
 
 use super::loader::Opened;
-
-/// Fixed frame of the robot's motion in `/tf`, used to de-skew scans (as `hpano calib`).
-const ODOM_FRAME: &str = "odom";
-
-/// Working width of the drift scores, pixels.
-const DRIFT_WIDTH: u32 = 1024;
 
 #[derive(Clone)]
 struct Shared {
@@ -58,17 +53,15 @@ impl JobRunner {
         });
     }
 
-    /// Starts `job` on a thread; `wake` repaints the window when it ends.
+    /// Starts `job` on a thread; `wake` repaints the window when its work is done (a plugin also polls its
+    /// running jobs, so a repaint just before the status reads finished is caught up).
     pub fn run(&self, job: Job, wake: impl Fn() + Send + 'static) {
         let Some(shared) = self.opened.clone() else {
             job.refuse("no recording is open");
             return;
         };
         #[cfg(not(target_arch = "wasm32"))]
-        std::thread::spawn(move || {
-            service(&shared, job);
-            wake();
-        });
+        service(shared, job, wake);
         #[cfg(target_arch = "wasm32")]
         {
             web_service(&shared, job);
@@ -83,9 +76,9 @@ impl JobRunner {
 fn web_service(shared: &Shared, job: Job) {
     match job {
         Job::SaveText { suffix, text, status } => {
-            let result = sibling(&shared.path, &suffix).and_then(|out| {
+            let result = sibling(&shared.path, &suffix).map_err(JobError::failed).and_then(|out| {
                 let name = out.file_name().unwrap_or_default().to_string_lossy().into_owned();
-                crate::web::download(&name, text.as_bytes(), "application/json")?;
+                crate::web::download(&name, text.as_bytes(), "application/json").map_err(JobError::failed)?;
                 status.update(|s| s.value = Some(format!("downloaded as {name}")));
                 Ok(())
             });
@@ -98,51 +91,83 @@ fn web_service(shared: &Shared, job: Job) {
     }
 }
 
-#[cfg_attr(target_arch = "wasm32", allow(dead_code))]
-fn service(shared: &Shared, job: Job) {
+/// Starts `job` on a thread of its own; `wake` is called when the work is done.
+#[cfg(not(target_arch = "wasm32"))]
+fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
     match job {
         Job::CalibRefine { init, frames, max_width, translation, status } => {
-            let result = refine(shared, &init, frames, max_width, translation, &status);
-            status.finish(result);
+            on_thread("calibration refinement", status, wake, move |status| {
+                refine(&shared, &init, frames, max_width, translation, status)
+            });
         }
         Job::CalibDrift { pano_from_lidar, frames, track, status } => {
-            let result = drift(shared, &pano_from_lidar, frames, track, &status);
-            status.finish(result);
+            on_thread("drift run", status, wake, move |status| {
+                drift(&shared, &pano_from_lidar, frames, track, status)
+            });
         }
         Job::SaveText { suffix, text, status } => {
-            let result = save_text(&shared.path, &suffix, &text).map(|path| {
+            on_thread("saving a calibration file", status, wake, move |status| {
+                let path = save_text(&shared.path, &suffix, &text).map_err(JobError::failed)?;
                 status.update(|s| s.value = Some(path.display().to_string()));
+                Ok(())
             });
-            status.finish(result);
         }
         Job::CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document, status } => {
-            status.update(|s| s.message = "copying the recording".into());
-            let result = sibling(&shared.path, ".calibrated.mcap").and_then(|out| {
-                let metadata = BTreeMap::from([("calibration_json".to_owned(), document)]);
-                let topics = Topics::default();
-                write_corrected_copy(
-                    &shared.path,
-                    &out,
-                    &topics,
-                    &pano_frame,
-                    &lidar_frame,
-                    &pano_from_lidar,
-                    metadata,
-                )
-                .map_err(|e| e.to_string())
+            let copy = CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document };
+            on_thread("corrected copy", status, wake, move |status| {
+                corrected_copy(&shared.path, copy, status)
             });
-            let result = result.map(|(path, correction)| {
-                let line = format!(
-                    "{} (/tf_static {}_from_{} replaced)",
-                    path.display(),
-                    correction.parent_frame,
-                    correction.child_frame
-                );
-                status.update(|s| s.value = Some(line));
-            });
-            status.finish(result);
         }
     }
+}
+
+/// Runs `work` as a `pipeline::jobs` job named `name`, then `wake`s the window.
+#[cfg(not(target_arch = "wasm32"))]
+fn on_thread<T: Send + 'static>(
+    name: &str,
+    status: Arc<JobStatus<T>>,
+    wake: impl Fn() + Send + 'static,
+    work: impl FnOnce(&JobStatus<T>) -> Result<(), JobError> + Send + 'static,
+) {
+    // A thread that cannot start ends the status with why; the plugin shows it.
+    pipeline::jobs::spawn(name, status, move |status| {
+        let result = work(status);
+        wake();
+        result
+    });
+}
+
+/// What [`Job::CorrectedCopy`] asks for.
+struct CorrectedCopy {
+    pano_frame: String,
+    lidar_frame: String,
+    pano_from_lidar: Isometry3,
+    document: String,
+}
+
+fn corrected_copy(recording: &Path, copy: CorrectedCopy, status: &JobStatus<String>) -> Result<(), JobError> {
+    let CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document } = copy;
+    status.update(|s| s.message = "copying the recording".into());
+    let out = sibling(recording, ".calibrated.mcap").map_err(JobError::failed)?;
+    let metadata = BTreeMap::from([("calibration_json".to_owned(), document)]);
+    let (path, correction) = write_corrected_copy(
+        recording,
+        &out,
+        &Topics::default(),
+        &pano_frame,
+        &lidar_frame,
+        &pano_from_lidar,
+        metadata,
+    )
+    .map_err(JobError::from)?;
+    let line = format!(
+        "{} (/tf_static {}_from_{} replaced)",
+        path.display(),
+        correction.parent_frame,
+        correction.child_frame
+    );
+    status.update(|s| s.value = Some(line));
+    Ok(())
 }
 
 fn refine(
@@ -152,7 +177,7 @@ fn refine(
     max_width: u32,
     translation: bool,
     status: &JobStatus<RefineReport>,
-) -> Result<(), String> {
+) -> Result<(), JobError> {
     let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 2000));
     let options = RefineOptions { max_width: max_width.clamp(64, 16384), translation, ..Default::default() };
     let started = Instant::now();
@@ -201,10 +226,9 @@ fn refine(
             });
             !status.is_cancelled()
         },
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if result.cancelled {
-        return Err("cancelled: the extrinsic is unchanged".into());
+        return Err(JobError::cancelled("cancelled: the extrinsic is unchanged"));
     }
     let seconds = started.elapsed().as_secs_f64();
     status.update(|s| {
@@ -226,81 +250,69 @@ fn drift(
     frames: usize,
     track: bool,
     status: &JobStatus<Vec<DriftPoint>>,
-) -> Result<(), String> {
-    let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 100_000));
+) -> Result<(), JobError> {
     status.update(|s| s.value = Some(Vec::new()));
-    let options = CostOptions::default();
-    // With tracking, each frame starts from the previous frame's best rotation.
-    let mut previous = *pano_from_lidar;
-    for (k, &index) in indices.iter().enumerate() {
-        if status.is_cancelled() {
-            return Err(format!("cancelled after {k} of {} frames", indices.len()));
-        }
-        let loaded = load_calib_frames(
-            &shared.recording,
-            &shared.frames,
-            &shared.tf,
-            &[index],
-            pano_from_lidar,
-            ODOM_FRAME,
-        )
-        .map_err(|e| format!("frame {index}: {e}"))?;
-        let Some(mut frame) = loaded.into_iter().next() else { continue };
-        frame.grey = frame.grey.at_most(DRIFT_WIDTH);
-        let one = std::slice::from_ref(&frame);
-        let score = if track {
-            let mut scores = track_drift(one, &previous, DRIFT_WIDTH, options, &mut |_, _| true)
-                .map_err(|e| format!("frame {index}: {e}"))?;
-            let Some(mut score) = scores.pop() else { continue };
-            let v = score.rotation_vector_deg.unwrap_or_default().map(f64::to_radians);
-            previous = perturb(&previous, &[v[0], v[1], v[2], 0.0, 0.0, 0.0]);
-            let offset = delta_between(pano_from_lidar, &previous);
-            let v = [offset[0].to_degrees(), offset[1].to_degrees(), offset[2].to_degrees()];
-            score.rotation_vector_deg = Some(v);
-            score.rotation_offset_deg = Some((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
-            score
-        } else {
-            let mut scores = frame_scores(one, pano_from_lidar, DRIFT_WIDTH, options)
-                .map_err(|e| format!("frame {index}: {e}"))?;
-            let Some(score) = scores.pop() else { continue };
-            score
-        };
-        status.update(|s| {
-            s.fraction = (k + 1) as f32 / indices.len() as f32;
-            s.message = format!("{} of {} frames", k + 1, indices.len());
-            if let Some(points) = &mut s.value {
-                points.push(DriftPoint { index, score });
-            }
-        });
-    }
+    let options = DriftOptions { frames, track, ..DriftOptions::default() };
+    drift_over_recording(
+        &shared.recording,
+        &shared.frames,
+        &shared.tf,
+        pano_from_lidar,
+        &options,
+        ODOM_FRAME,
+        &mut |step| {
+            status.update(|s| {
+                s.fraction = step.done as f32 / step.total as f32;
+                s.message = format!("{} of {} frames", step.done, step.total);
+                if let Some(points) = &mut s.value {
+                    points.push(DriftPoint { index: step.index, score: step.score });
+                }
+            })
+        },
+        &|| status.is_cancelled(),
+    )?;
     Ok(())
 }
 
+/// Why a calibration file could not be written beside the recording.
+#[derive(Debug, thiserror::Error)]
+enum SaveError {
+    #[error("{} has no file name", path.display())]
+    NoFileName { path: PathBuf },
+    #[error("{} would overwrite the recording", path.display())]
+    WouldOverwrite { path: PathBuf },
+    #[error("bad file suffix {suffix:?}")]
+    BadSuffix { suffix: String },
+    #[error("writing {}: {source}", path.display())]
+    Write { path: PathBuf, source: std::io::Error },
+}
+
 /// `<dir>/<stem><suffix>` beside `recording`; never the recording itself.
-fn sibling(recording: &Path, suffix: &str) -> Result<PathBuf, String> {
-    let stem = recording.file_stem().ok_or_else(|| format!("{} has no file name", recording.display()))?;
+fn sibling(recording: &Path, suffix: &str) -> Result<PathBuf, SaveError> {
+    let stem = recording.file_stem().ok_or_else(|| SaveError::NoFileName { path: recording.to_owned() })?;
     let mut name = stem.to_os_string();
     name.push(suffix);
     let out = recording.with_file_name(name);
     if out == recording {
-        return Err(format!("{} would overwrite the recording", out.display()));
+        return Err(SaveError::WouldOverwrite { path: out });
     }
     Ok(out)
 }
 
 /// Writes `text` beside the recording, atomically (temp file + rename).
-fn save_text(recording: &Path, suffix: &str, text: &str) -> Result<PathBuf, String> {
+fn save_text(recording: &Path, suffix: &str, text: &str) -> Result<PathBuf, SaveError> {
     if suffix.contains(['/', '\\']) || suffix.is_empty() {
-        return Err(format!("bad file suffix {suffix:?}"));
+        return Err(SaveError::BadSuffix { suffix: suffix.to_owned() });
     }
     let out = sibling(recording, suffix)?;
     let mut tmp_name = out.file_name().unwrap_or_default().to_os_string();
     tmp_name.push(format!(".tmp-{}", std::process::id()));
     let tmp = out.with_file_name(tmp_name);
     let written = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &out));
-    if let Err(err) = written {
+    if let Err(source) = written {
+        // Best effort: the temp file may not exist; the write error is the one to report.
         let _ = std::fs::remove_file(&tmp);
-        return Err(format!("writing {}: {err}", out.display()));
+        return Err(SaveError::Write { path: out, source });
     }
     Ok(out)
 }
@@ -327,7 +339,7 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    fn wait<T: Clone>(status: &JobStatus<T>) -> viewer_plugins::jobs::JobState<T> {
+    fn wait<T: Clone>(status: &JobStatus<T>) -> pipeline::jobs::JobState<T> {
         for _ in 0..1200 {
             if status.is_finished() {
                 break;
@@ -385,6 +397,6 @@ mod tests {
         let status = JobStatus::new();
         JobRunner::default()
             .run(Job::SaveText { suffix: ".x".into(), text: String::new(), status: status.clone() }, || {});
-        assert_eq!(status.snapshot().finished, Some(Err("no recording is open".into())));
+        assert_eq!(status.snapshot().finished, Some(Err(JobError::refused("no recording is open"))));
     }
 }

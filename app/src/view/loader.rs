@@ -1,15 +1,20 @@
 //! The viewer's background work: opening a recording, decoding + preparing frames ahead of playback on
 //! worker threads into a memory-bounded cache, scoring every frame's BEV maps, inspecting messages.
 //! Owns threads and the file; the UI thread only posts wishes and drains replies (it never blocks here).
-//! In the browser, which has no threads, the same work runs as short tasks between frames ([`pump`]).
+//! Natively each piece runs on a `pipeline::jobs` thread; the decoding pool and the scoring run stop through
+//! a `pipeline::jobs::JobStatus` (the scoring also reports its progress there). In the browser, which has no
+//! threads, the same work runs as short tasks between frames ([`pump`]).
 
 use std::collections::{HashMap, VecDeque};
+use std::fmt::Display;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
 #[cfg(target_arch = "wasm32")]
-use std::{cell::RefCell, time::Duration};
+use std::{cell::RefCell, sync::atomic::AtomicBool, time::Duration};
+
+use pipeline::jobs::JobStatus;
 
 use recording::file::{Damage, Recording};
 use recording::frames::{self, FrameIndex, Topics};
@@ -62,15 +67,33 @@ impl Source {
     }
 }
 
+/// Why a recording could not be opened for viewing.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error(transparent)]
+    Open(#[from] recording::Error),
+    /// Indexing failed; `damage` is what opening worked around (in a damaged file, the likely cause).
+    #[error("{}", with_damage(damage, source))]
+    Index { damage: Vec<String>, source: recording::Error },
+    #[error("{}", with_damage(damage, format_args!("no panorama messages on {}", topics.join(" or "))))]
+    NoPanorama { damage: Vec<String>, topics: Vec<String> },
+    #[error("transforms: {0}")]
+    Transforms(#[source] recording::Error),
+}
+
+/// In a truncated or corrupt file the damage is why, not a missing topic: it leads, `reason` follows.
+fn with_damage(damage: &[String], reason: impl Display) -> String {
+    if damage.is_empty() { reason.to_string() } else { format!("{} ({reason})", damage.join("; ")) }
+}
+
 /// Opens, indexes and pairs a recording, from a file or from bytes in memory (run off the UI thread:
 /// indexing a large file takes a while).
-pub fn open_source(source: Source) -> Result<Opened, String> {
+pub fn open_source(source: Source) -> Result<Opened, OpenError> {
     let path = source.name();
     let recording = match source {
         Source::Path(path) => Recording::open(path),
         Source::Bytes { bytes, .. } => Recording::from_bytes(bytes, Default::default()),
-    }
-    .map_err(|e| e.to_string())?;
+    }?;
     let topics_cfg = Topics::default();
     let damage: Vec<String> = recording.report().damage.iter().map(|d| d.to_string()).collect();
     let lossy_damage = recording
@@ -80,15 +103,12 @@ pub fn open_source(source: Source) -> Result<Opened, String> {
         .filter(|d| !matches!(d, Damage::BadSummary { .. }))
         .map(|d| d.to_string())
         .collect();
-    // In a truncated or corrupt file the damage is why, not a missing topic.
-    let explain =
-        |reason: String| if damage.is_empty() { reason } else { format!("{} ({reason})", damage.join("; ")) };
-    let frames =
-        FrameIndex::build(&recording, &topics_cfg, 50_000_000).map_err(|e| explain(e.to_string()))?;
+    let frames = FrameIndex::build(&recording, &topics_cfg, frames::PAIRING_TOLERANCE_NS)
+        .map_err(|source| OpenError::Index { damage: damage.clone(), source })?;
     if frames.is_empty() {
-        return Err(explain(format!("no panorama messages on {}", topics_cfg.pano.join(" or "))));
+        return Err(OpenError::NoPanorama { damage, topics: topics_cfg.pano.clone() });
     }
-    let tf = frames::load_transforms(&recording, &topics_cfg).map_err(|e| format!("transforms: {e}"))?;
+    let tf = frames::load_transforms(&recording, &topics_cfg).map_err(OpenError::Transforms)?;
     let topics = recording
         .channels()
         .iter()
@@ -121,8 +141,8 @@ pub fn open_source(source: Source) -> Result<Opened, String> {
 /// What the background threads send back.
 #[derive(Debug)]
 pub enum Reply {
-    Opened(Box<Result<Opened, String>>, PathBuf),
-    Frame { index: usize, result: Result<Arc<ViewFrame>, String>, decode_ms: f64 },
+    Opened(Box<Result<Opened, OpenError>>, PathBuf),
+    Frame { index: usize, result: Result<Arc<ViewFrame>, recording::Error>, decode_ms: f64 },
     Scores { done: usize, total: usize, batch: Vec<(usize, Option<FrameScore>)> },
     Inspected(InspectedMessage),
 }
@@ -131,9 +151,25 @@ pub enum Reply {
 /// one of the short tasks [`pump`] runs between frames.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn spawn(what: &'static str, task: impl FnOnce() + Send + 'static) {
-    // Named after its work, for debuggers and profilers.
-    if let Err(err) = std::thread::Builder::new().name(what.to_owned()).spawn(task) {
-        eprintln!("hpano: could not start a thread for {what}: {err}");
+    spawn_with(what, JobStatus::new(), move |_| task());
+}
+
+/// Runs `work` on a thread named after it (for debuggers and profilers), ending `status` when it returns.
+#[cfg(not(target_arch = "wasm32"))]
+fn spawn_with(
+    what: &'static str,
+    status: Arc<JobStatus<()>>,
+    work: impl FnOnce(&JobStatus<()>) + Send + 'static,
+) {
+    let started = pipeline::jobs::spawn(what, status.clone(), move |status| {
+        work(status);
+        Ok(())
+    });
+    // The status says why no thread started; nobody else is told, so say it here.
+    if started.is_none()
+        && let Some(Err(err)) = status.snapshot().finished
+    {
+        eprintln!("hpano: {err}");
     }
 }
 
@@ -192,13 +228,13 @@ struct Queue {
     /// Frames wanted, most urgent first.
     wanted: VecDeque<usize>,
     in_flight: Vec<usize>,
-    stop: bool,
 }
 
 /// Decoding workers over one recording.
 pub struct Loader {
     worker: Worker,
-    stop_scoring: Arc<AtomicBool>,
+    /// The scoring run: its progress, and cancelled when the loader goes.
+    scoring: Arc<JobStatus<()>>,
     pub max_texture_side: Arc<AtomicUsize>,
 }
 
@@ -206,6 +242,8 @@ pub struct Loader {
 #[derive(Clone)]
 struct Worker {
     queue: Arc<(Mutex<Queue>, Condvar)>,
+    /// The pool's status: cancelled when the loader goes (the pool reports no progress: wishes never end).
+    pool: Arc<JobStatus<()>>,
     opened: Arc<OpenedShared>,
     replies: Sender<Reply>,
     wake: Arc<dyn Fn() + Send + Sync>,
@@ -246,7 +284,7 @@ impl Worker {
                 let (lock, cvar) = &*self.queue;
                 let Ok(mut q) = lock.lock() else { return };
                 loop {
-                    if q.stop {
+                    if self.pool.is_cancelled() {
                         return;
                     }
                     if let Some(index) = q.wanted.pop_front() {
@@ -269,7 +307,9 @@ impl Worker {
     #[cfg(target_arch = "wasm32")]
     fn run(self) {
         let index = match self.queue.0.lock() {
-            Ok(mut q) if !q.stop => q.wanted.pop_front().inspect(|&index| q.in_flight.push(index)),
+            Ok(mut q) if !self.pool.is_cancelled() => {
+                q.wanted.pop_front().inspect(|&index| q.in_flight.push(index))
+            }
             _ => None,
         };
         match index {
@@ -298,8 +338,8 @@ pub fn load_view_frame(
     tf: &TfBuffer,
     index: usize,
     max_texture_side: usize,
-) -> Result<ViewFrame, String> {
-    let frame = frames::load_frame(recording, frames, index, tf).map_err(|e| e.to_string())?;
+) -> Result<ViewFrame, recording::Error> {
+    let frame = frames::load_frame(recording, frames, index, tf)?;
     Ok(ViewFrame::decode(frame, max_texture_side))
 }
 
@@ -313,6 +353,7 @@ impl Loader {
         let max_texture_side = Arc::new(AtomicUsize::new(8192));
         let worker = Worker {
             queue: Arc::new((Mutex::new(Queue::default()), Condvar::new())),
+            pool: JobStatus::new(),
             opened: Arc::new(OpenedShared {
                 recording: opened.recording.clone(),
                 frames: opened.frames.clone(),
@@ -328,12 +369,11 @@ impl Loader {
         #[cfg(not(target_arch = "wasm32"))]
         for _ in 0..workers.max(1) {
             let worker = worker.clone();
-            spawn("decoding frames", move || worker.run());
+            spawn_with("decoding frames", worker.pool.clone(), move |_| worker.run());
         }
         #[cfg(target_arch = "wasm32")]
         let _ = workers;
-        let stop_scoring = Arc::new(AtomicBool::new(false));
-        let loader = Self { worker, stop_scoring, max_texture_side };
+        let loader = Self { worker, scoring: JobStatus::new(), max_texture_side };
         loader.start_scoring();
         loader
     }
@@ -359,9 +399,12 @@ impl Loader {
             shared: self.worker.opened.clone(),
             replies: self.worker.replies.clone(),
             wake: self.worker.wake.clone(),
-            stop: self.stop_scoring.clone(),
+            status: self.scoring.clone(),
             next: 0,
         };
+        #[cfg(not(target_arch = "wasm32"))]
+        spawn_with("scoring frames", self.scoring.clone(), move |_| scoring.run());
+        #[cfg(target_arch = "wasm32")]
         spawn("scoring frames", move || scoring.run());
     }
 
@@ -379,7 +422,7 @@ impl Loader {
             else {
                 return;
             };
-            let tree = recording.read(&message).map_err(|e| e.to_string()).and_then(|raw| {
+            let tree = recording.read(&message).and_then(|raw| {
                 let (name, encoding, data) = match &info.schema {
                     Some(s) => (s.name.as_str(), s.encoding.as_str(), &s.data[..]),
                     None => ("", "", &[][..]),
@@ -391,8 +434,9 @@ impl Loader {
                     &info.message_encoding,
                     &raw.data,
                 )
-                .map_err(|e| e.to_string())
             });
+            // The topics view paints the error (shared: the view keeps a copy).
+            let tree = tree.map_err(Arc::new);
             let _ = replies.send(Reply::Inspected(InspectedMessage {
                 topic,
                 log_time_ns: message.log_time_ns,
@@ -408,7 +452,8 @@ struct Scoring {
     shared: Arc<OpenedShared>,
     replies: Sender<Reply>,
     wake: Arc<dyn Fn() + Send + Sync>,
-    stop: Arc<AtomicBool>,
+    /// Progress, and the cancel that stops the run.
+    status: Arc<JobStatus<()>>,
     /// The first frame not yet scored.
     next: usize,
 }
@@ -425,7 +470,7 @@ impl Scoring {
             let _ = self.replies.send(Reply::Scores { done: 0, total: 0, batch: Vec::new() });
             return false;
         }
-        if self.stop.load(Ordering::Relaxed) {
+        if self.status.is_cancelled() {
             return false;
         }
         let read = |m: Option<recording::frames::Paired>| -> Option<BevMap> {
@@ -447,6 +492,10 @@ impl Scoring {
             })
             .collect();
         self.next = end;
+        self.status.update(|s| {
+            s.fraction = end as f32 / total as f32;
+            s.message = format!("{end} of {total} frames scored");
+        });
         if self.replies.send(Reply::Scores { done: end, total, batch }).is_err() {
             return false;
         }
@@ -454,23 +503,27 @@ impl Scoring {
         end < total
     }
 
-    /// Natively the whole run on its thread; in the browser one batch per task.
+    /// Natively the whole run on its thread (its status ends when it returns); in the browser one batch
+    /// per task, and the last one ends the status.
     fn run(mut self) {
         #[cfg(not(target_arch = "wasm32"))]
         while self.step() {}
         #[cfg(target_arch = "wasm32")]
         if self.step() {
             spawn("scoring frames", move || self.run());
+        } else {
+            self.status.finish(Ok(()));
         }
     }
 }
 
 impl Drop for Loader {
     fn drop(&mut self) {
-        self.stop_scoring.store(true, Ordering::Relaxed);
+        self.scoring.cancel();
+        self.worker.pool.cancel();
+        // Under the lock: a worker checks the cancel under it before it waits, so none misses this wake-up.
         let (lock, cvar) = &*self.worker.queue;
-        if let Ok(mut q) = lock.lock() {
-            q.stop = true;
+        if let Ok(_queue) = lock.lock() {
             cvar.notify_all();
         }
     }

@@ -1,15 +1,14 @@
 //! Camera-LiDAR extrinsic calibration of `pano_from_lidar`: manual edits, point pairs, automatic refinement
-//! (NID + edges), drift scores and export formats. Pure math on images and scans; no UI, no MCAP I/O.
+//! (NID + edges) and drift scores. Pure math on images and scans; no UI, no MCAP I/O.
 
 pub mod cost;
+pub mod deskew;
 pub mod drift;
-pub mod export;
 pub mod manual;
 pub mod optimise;
 pub mod overlay;
 pub mod pairs;
 pub mod refine;
-pub mod scenario;
 
 use glam::{DQuat, DVec3};
 
@@ -27,8 +26,6 @@ pub enum CalibError {
     Nothing { what: &'static str },
     #[error("option {name} = {value} is invalid: {reason}")]
     InvalidOption { name: &'static str, value: String, reason: &'static str },
-    #[error("cannot read {format}: {message}")]
-    Parse { format: &'static str, message: String },
     #[error(transparent)]
     Image(#[from] crate::Error),
 }

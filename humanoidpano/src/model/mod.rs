@@ -1,7 +1,6 @@
 //! The HumanoidPano network (Sec. 3.2, Fig. 2) in candle: image encoder, PD attention view transform, BEV
 //! decoder, traces of the attention, weights I/O and the training loss. Knows nothing about MCAP or UI.
 
-pub mod alloc;
 pub mod attention;
 pub mod backbone;
 pub mod conv;

@@ -1,32 +1,45 @@
 //! Attention traces: for chosen BEV queries, per layer, the cell, P, S, the SGC offset, the reference and every
-//! SDA sampling location with its weight (what the viewer draws). Plain data; no message types.
+//! SDA sampling location with its weight (what the viewer draws). Plain data: no wire format (`recording`
+//! stores this type, with its message header, as `humanoidpano_msgs/SdaTrace` and owns the CDR codec).
 
 use serde::{Deserialize, Serialize};
 
 use super::ModelOutput;
 use super::input::BevQueries;
 
-/// One traced query in one layer; per-sample vectors hold `num_heads * num_points` entries, head-major.
+/// One BEV query traced through spherical deformable attention in one layer (`humanoidpano_msgs/SdaQuery`).
+/// The per-sample vectors hold `num_heads * num_points` entries, head-major.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SdaQueryTrace {
     pub layer: u32,
     pub row: u32,
     pub col: u32,
+    /// P of Eq. 2: the cell's 3-D reference point in `bev`, metres.
     pub point_bev_m: [f32; 3],
+    /// S of Eq. 2: azimuth atan2(y, x).
     pub phi_rad: f32,
+    /// S of Eq. 2: polar angle from +z.
     pub theta_rad: f32,
+    /// SGC offset added to phi (Eq. 3-4).
     pub dphi_rad: f32,
+    /// SGC offset added to theta (Eq. 3-4).
     pub dtheta_rad: f32,
+    /// Reference location on the feature map, feature pixels.
     pub ref_u_px: f32,
     pub ref_v_px: f32,
+    /// Sampling location per head x point (entry `h * num_points + k`), feature pixels.
     pub sample_u_px: Vec<f32>,
     pub sample_v_px: Vec<f32>,
+    /// Attention weight per head x point.
     pub weights: Vec<f32>,
 }
 
-/// The trace of one frame.
+/// The trace of one frame. `header` stamps it where it is kept: nothing (`()`) as [`build_trace`] makes
+/// it, the message header in a recording (`recording::msgs::SdaTrace`; see [`Self::with_header`]).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct SdaTrace {
+pub struct SdaTrace<H = ()> {
+    pub header: H,
+    /// Model / config name.
     pub model: String,
     pub num_layers: u32,
     pub num_heads: u32,
@@ -34,6 +47,23 @@ pub struct SdaTrace {
     pub feature_width: u32,
     pub feature_height: u32,
     pub queries: Vec<SdaQueryTrace>,
+}
+
+impl<H> SdaTrace<H> {
+    /// The same trace, stamped with `header`.
+    pub fn with_header<K>(self, header: K) -> SdaTrace<K> {
+        let Self {
+            header: _,
+            model,
+            num_layers,
+            num_heads,
+            num_points,
+            feature_width,
+            feature_height,
+            queries,
+        } = self;
+        SdaTrace { header, model, num_layers, num_heads, num_points, feature_width, feature_height, queries }
+    }
 }
 
 /// Which queries to trace.

@@ -1,5 +1,5 @@
 //! The one entry point from an MCAP message (schema + encoding + bytes) to a typed message or, for other
-//! ROS 2 types, a generic field tree. Dispatch only: wire formats live in ros2.rs, foxglove.rs, generic.rs.
+//! ROS 2 types, a generic field tree. Dispatch only: wire formats live in `ros2`, `foxglove`, `generic`.
 
 use crate::msgs::foxglove::{self, FoxgloveMsg};
 use crate::msgs::generic::{FieldTree, Limits, MsgSchema};

@@ -35,6 +35,13 @@ pub struct Image<'a> {
     pub data: &'a [u8],
 }
 
+impl<'a> Image<'a> {
+    /// A little-endian image of `width x height` pixels in `encoding`, `step` bytes per row.
+    pub fn new(header: Header, encoding: &str, width: u32, height: u32, step: u32, data: &'a [u8]) -> Self {
+        Image { header, height, width, encoding: encoding.to_owned(), is_bigendian: false, step, data }
+    }
+}
+
 /// Datatype of a point field (the `sensor_msgs/PointField` constants, plus 64-bit ints from
 /// `foxglove.PackedElementField`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -52,6 +59,20 @@ pub enum FieldType {
 }
 
 impl FieldType {
+    /// Every field type, in declaration order.
+    pub const ALL: [FieldType; 10] = [
+        FieldType::I8,
+        FieldType::U8,
+        FieldType::I16,
+        FieldType::U16,
+        FieldType::I32,
+        FieldType::U32,
+        FieldType::F32,
+        FieldType::F64,
+        FieldType::I64,
+        FieldType::U64,
+    ];
+
     pub fn size(self) -> u32 {
         match self {
             FieldType::I8 | FieldType::U8 => 1,
@@ -257,6 +278,14 @@ impl BevMap {
     }
 }
 
+/// `humanoidpano_msgs/msg/SdaQuery`: the model's trace of one query (one type for the model and the message).
+pub use humanoidpano::model::trace::SdaQueryTrace as SdaQuery;
+
+/// `humanoidpano_msgs/msg/SdaTrace` (`recording/msg/SdaTrace.msg`): the model's attention trace of one frame
+/// (`humanoidpano::model::trace`), stamped with the panorama frame's header; `header.frame_id` is the frame
+/// of `point_bev_m` (normally `bev`). The CDR codec is `ros2`'s.
+pub type SdaTrace = humanoidpano::model::trace::SdaTrace<Header>;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -297,46 +326,4 @@ mod tests {
         assert_eq!(wide.labels[5], 3);
         assert!(map(2, 2, 0.0, vec![0; 4], vec![]).resampled_onto(&wide).is_none());
     }
-}
-
-/// `humanoidpano_msgs/msg/SdaQuery`: one BEV query traced through spherical deformable attention.
-/// The per-sample vectors hold `num_heads * num_points` entries of the trace, head-major.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct SdaQuery {
-    pub layer: u32,
-    pub row: u32,
-    pub col: u32,
-    /// P of Eq. 2: the cell's 3-D reference point in `bev`, metres.
-    pub point_bev_m: [f32; 3],
-    /// S of Eq. 2: azimuth atan2(y, x).
-    pub phi_rad: f32,
-    /// S of Eq. 2: polar angle from +z.
-    pub theta_rad: f32,
-    /// SGC offset added to phi (Eq. 3-4).
-    pub dphi_rad: f32,
-    /// SGC offset added to theta (Eq. 3-4).
-    pub dtheta_rad: f32,
-    /// Reference location on the feature map, feature pixels.
-    pub ref_u_px: f32,
-    pub ref_v_px: f32,
-    /// Sampling location per head x point (entry `h * num_points + k`), feature pixels.
-    pub sample_u_px: Vec<f32>,
-    pub sample_v_px: Vec<f32>,
-    /// Attention weight per head x point.
-    pub weights: Vec<f32>,
-}
-
-/// `humanoidpano_msgs/msg/SdaTrace` (`recording/msg/SdaTrace.msg`): the attention trace of one frame.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct SdaTrace {
-    /// Stamp of the panorama frame; `frame_id` is the frame of `point_bev_m` (normally `bev`).
-    pub header: Header,
-    /// Model / config name.
-    pub model: String,
-    pub num_layers: u32,
-    pub num_heads: u32,
-    pub num_points: u32,
-    pub feature_width: u32,
-    pub feature_height: u32,
-    pub queries: Vec<SdaQuery>,
 }

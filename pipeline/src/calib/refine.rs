@@ -1,0 +1,47 @@
+//! The automatic refinement over a recording: two passes of `humanoidpano::calib::refine`, the second on
+//! frames de-skewed again with the first pass's extrinsic. Reports progress; writes nothing.
+
+use humanoidpano::Isometry3;
+use humanoidpano::calib::{RefineOptions, RefineProgress, RefineResult, refine};
+use recording::file::Recording;
+use recording::frames::FrameIndex;
+use recording::tf::TfBuffer;
+
+use super::frames::load_calib_frames;
+use crate::{Error, Result};
+
+/// Refines `init` on frames `indices` in two passes: de-skew with `init` and refine, then de-skew again with
+/// the refined extrinsic and polish from finer levels (the LiDAR's motion is derived from the extrinsic, so
+/// a wrong start biases the first pass's de-skew: about 0.1 deg at 3 deg off on a walking robot).
+/// `progress(pass, report)` returns `false` to cancel. Returns the polished result (its `initial` and
+/// `initial_terms` are the first pass's) and the evaluations of both passes.
+pub fn refine_recording(
+    recording: &Recording,
+    index: &FrameIndex,
+    tf: &TfBuffer,
+    indices: &[usize],
+    init: &Isometry3,
+    options: &RefineOptions,
+    odom_frame: &str,
+    progress: &mut dyn FnMut(usize, &RefineProgress) -> bool,
+) -> Result<(RefineResult, usize)> {
+    let frames = load_calib_frames(recording, index, tf, indices, init, odom_frame)?;
+    if frames.is_empty() {
+        return Err(Error::NoCalibFrames);
+    }
+    let first = refine(&frames, init, options, &mut |p| progress(0, p))?;
+    if first.cancelled {
+        let evaluations = first.evaluations;
+        return Ok((first, evaluations));
+    }
+    let frames = load_calib_frames(recording, index, tf, indices, &first.pano_from_lidar, odom_frame)?;
+    let polish = RefineOptions {
+        coarsest_width: (options.max_width / 2).max(options.coarsest_width),
+        rotation_step_px: 1.0,
+        translation_step_m: options.translation_step_m * 0.25,
+        ..*options
+    };
+    let second = refine(&frames, &first.pano_from_lidar, &polish, &mut |p| progress(1, p))?;
+    let evaluations = first.evaluations + second.evaluations;
+    Ok((RefineResult { initial: *init, initial_terms: first.initial_terms, ..second }, evaluations))
+}

@@ -1,0 +1,57 @@
+//! The `hpano.truth` metadata record of synthetic recordings: its name, the JSON form of a transform in it,
+//! and reading the true extrinsic back. Scoring only: no estimation path may read it.
+
+use humanoidpano::Isometry3;
+use recording::file::Recording;
+use recording::{Error, Result};
+
+/// Metadata record holding the true extrinsic (`pano_from_lidar`: `[qx, qy, qz, qw, tx, ty, tz]`).
+pub const TRUTH_METADATA: &str = "hpano.truth";
+
+/// Key of the true `pano_from_lidar` in the [`TRUTH_METADATA`] record.
+pub const PANO_FROM_LIDAR_KEY: &str = "pano_from_lidar";
+
+/// `[qx, qy, qz, qw, tx, ty, tz]` of a transform, the form of the `hpano.truth` record.
+pub fn isometry_to_json(t: &Isometry3) -> String {
+    let q = t.rotation;
+    let p = t.translation;
+    let values = [q.x, q.y, q.z, q.w, p.x, p.y, p.z];
+    serde_json::to_string(&values).unwrap_or_default()
+}
+
+/// Parses `[qx, qy, qz, qw, tx, ty, tz]` (the `hpano.truth` form).
+pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
+    let bad = || Error::InvalidValue {
+        what: "transform [qx, qy, qz, qw, tx, ty, tz]".into(),
+        value: text.to_owned(),
+    };
+    let v: Vec<f64> = serde_json::from_str(text).map_err(|_| bad())?;
+    let [qx, qy, qz, qw, tx, ty, tz] = v[..] else { return Err(bad()) };
+    let q = glam::DQuat::from_xyzw(qx, qy, qz, qw);
+    if !q.is_finite() || q.length() <= 0.5 || !(tx.is_finite() && ty.is_finite() && tz.is_finite()) {
+        return Err(bad());
+    }
+    Ok(Isometry3::new(q, glam::DVec3::new(tx, ty, tz)))
+}
+
+/// The true `pano_from_lidar` a synthetic recording stores in its `hpano.truth` metadata, if any.
+pub fn truth_pano_from_lidar(recording: &Recording) -> Option<Result<Isometry3>> {
+    let truth = recording.metadata_named(TRUTH_METADATA)?;
+    let text = truth.get(PANO_FROM_LIDAR_KEY)?;
+    Some(isometry_from_json(text))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truth_json_round_trips() {
+        let t = Isometry3::from_yaw_pitch_roll(0.1, -0.2, 0.3, glam::DVec3::new(0.01, -0.02, -0.12));
+        let back = isometry_from_json(&isometry_to_json(&t)).unwrap();
+        assert!(t.distance_to(&back).0 < 1e-12 && t.distance_to(&back).1 < 1e-12);
+        assert!(isometry_from_json("[1, 2]").is_err());
+        assert!(isometry_from_json("[0, 0, 0, 0, 0, 0, 0]").is_err());
+        assert!(isometry_from_json("not json").is_err());
+    }
+}
