@@ -1,19 +1,15 @@
 //! `hpano train`: AdamW on recorded frames (masked cross-entropy, the paper's AUG when asked), checkpoints
 //! and resume; also the `--config` and `--logit-adjust` arguments that `infer` and `eval` share.
-//! Frames become samples in `pipeline::model_io`.
+//! Frames become samples in `pipeline::model_io`; the run itself is `pipeline::train`.
 
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
-use humanoidpano::augment::{AugmentConfig, AugmentParams, augment};
-use humanoidpano::model::candle_core::Device;
-use humanoidpano::model::train::{Trainer, TrainerParams, balanced_class_weights, logit_adjustment};
-use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, Weights, load_into_varmap, save_varmap};
+use humanoidpano::model::train::logit_adjustment;
+use humanoidpano::model::weights::Weights;
 use humanoidpano::model::{ModelConfig, SamplerPadding};
-use pipeline::model_io::{class_counts, load_samples, training_example};
-use rand::seq::SliceRandom as _;
-use rand::{Rng as _, SeedableRng as _};
-use rand_chacha::ChaCha8Rng;
+use pipeline::model_io::load_samples;
+use pipeline::train::{TrainEvent, TrainOptions, train};
 
 use crate::progress;
 
@@ -104,7 +100,6 @@ impl LogitAdjust {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
-    let device = Device::Cpu;
     let (mut cfg, resume) = match &args.resume {
         Some(path) => {
             let w = Weights::load(path).with_context(|| format!("resuming from {}", path.display()))?;
@@ -153,73 +148,38 @@ pub fn run(args: TrainArgs) -> Result<()> {
         cfg.grid.rows,
         cfg.grid.cols
     );
-    let mut trainer = Trainer::new(&cfg, TrainerParams { lr: args.lr, ..Default::default() })?;
-    if args.class_balance > 0.0 {
-        let weights =
-            balanced_class_weights(&class_counts(&samples, cfg.n_classes), args.class_balance, 10.0);
-        let shown: Vec<String> = weights.iter().map(|w| format!("{w:.2}")).collect();
-        eprintln!("class weights: {}", shown.join(" "));
-        trainer.class_weights = Some(weights);
-    }
-    let weights_note = trainer.class_weights.as_ref().map_or_else(
-        || "none".to_string(),
-        |w| w.iter().map(|w| format!("{w:.4}")).collect::<Vec<_>>().join(","),
-    );
-    let mut first_epoch = 0;
-    if let Some(w) = &resume {
-        load_into_varmap(&trainer.varmap, w)?;
-        first_epoch = w.metadata.get("hpano.epoch").and_then(|e| e.parse::<usize>().ok()).unwrap_or(0);
-        eprintln!("resumed {} at epoch {first_epoch}", cfg.name);
-    }
-    let aug_cfg = AugmentConfig::default();
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    // Skip the draws of the epochs already done, so that a resumed run continues the same sequence.
-    let mut order: Vec<usize> = (0..samples.len()).collect();
-    for _ in 0..first_epoch {
-        order.shuffle(&mut rng);
-    }
-    let steps_per_epoch = samples.len().div_ceil(args.batch);
-    for epoch in first_epoch..args.epochs {
-        // Step decay as 360BEV's scheduler (x0.7 per step), three steps over the run.
-        let lr = args.lr * 0.7f64.powi((epoch / args.epochs.div_ceil(3).max(1)) as i32);
-        trainer.set_learning_rate(lr);
-        order.shuffle(&mut rng);
-        let bar = progress::bar(steps_per_epoch as u64, &format!("epoch {}", epoch + 1));
-        let mut sum = 0.0;
-        for (step, chunk) in order.chunks(args.batch).enumerate() {
-            let mut batch = Vec::with_capacity(chunk.len());
-            for &i in chunk {
-                let params = if args.aug {
-                    aug_cfg.sample(&mut rng, cfg.image_width as u32)
-                } else {
-                    AugmentParams::default()
-                };
-                let other = params.mix_lambda.map(|_| &samples[rng.random_range(0..samples.len())]);
-                let s = augment(&samples[i], other, &params, cfg.n_classes)?;
-                batch.push(training_example(&cfg, &s, &device)?);
-            }
-            let loss = trainer.train_step(&batch)?;
-            sum += loss as f64;
-            bar.set_message(format!("epoch {} loss {:.3}", epoch + 1, sum / (step + 1) as f64));
-            bar.inc(1);
+    let options = TrainOptions {
+        out: args.out.clone(),
+        epochs: args.epochs,
+        batch: args.batch,
+        lr: args.lr,
+        seed: args.seed,
+        aug: args.aug,
+        class_balance: args.class_balance,
+    };
+    let mut bar = None;
+    train(&cfg, &samples, resume.as_ref(), &options, &mut |event| match event {
+        TrainEvent::ClassWeights(weights) => {
+            let shown: Vec<String> = weights.iter().map(|w| format!("{w:.2}")).collect();
+            eprintln!("class weights: {}", shown.join(" "));
         }
-        bar.finish_and_clear();
-        let mean = sum / steps_per_epoch as f64;
-        eprintln!("epoch {}/{}: mean loss {mean:.4} (lr {lr:.2e})", epoch + 1, args.epochs);
-        save_varmap(
-            &args.out,
-            &cfg,
-            &trainer.varmap,
-            &[
-                ("hpano.epoch", (epoch + 1).to_string()),
-                ("hpano.loss", format!("{mean:.5}")),
-                ("hpano.train_frames", samples.len().to_string()),
-                ("hpano.aug", args.aug.to_string()),
-                ("hpano.class_balance", args.class_balance.to_string()),
-                (CLASS_WEIGHTS_KEY, weights_note.clone()),
-            ],
-        )?;
-    }
+        TrainEvent::Resumed { epoch } => eprintln!("resumed {} at epoch {epoch}", cfg.name),
+        TrainEvent::EpochStart { epoch, steps } => {
+            bar = Some(progress::bar(steps as u64, &format!("epoch {}", epoch + 1)));
+        }
+        TrainEvent::Step { epoch, mean_loss, .. } => {
+            if let Some(bar) = &bar {
+                bar.set_message(format!("epoch {} loss {mean_loss:.3}", epoch + 1));
+                bar.inc(1);
+            }
+        }
+        TrainEvent::EpochEnd { epoch, mean_loss, lr } => {
+            if let Some(bar) = bar.take() {
+                bar.finish_and_clear();
+            }
+            eprintln!("epoch {}/{}: mean loss {mean_loss:.4} (lr {lr:.2e})", epoch + 1, args.epochs);
+        }
+    })?;
     eprintln!("wrote {}", args.out.display());
     Ok(())
 }
@@ -227,6 +187,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use humanoidpano::model::input::GridSpec;
+    use humanoidpano::model::train::{Trainer, TrainerParams};
+    use humanoidpano::model::weights::{CLASS_WEIGHTS_KEY, save_varmap};
 
     use super::*;
 

@@ -16,6 +16,14 @@ pub enum Error {
     InvalidParameter { name: &'static str, value: f64, reason: &'static str },
     #[error("model {what}: {message}")]
     Model { what: &'static str, message: String },
+    /// Calibration from point pairs needs more of them.
+    #[error("need at least {needed} point pairs, got {got}")]
+    TooFewPairs { needed: usize, got: usize },
+    /// Calibration found nothing to work on (no frames, no LiDAR points in range).
+    #[error("no usable {what}")]
+    NothingUsable { what: &'static str },
+    #[error("option {name} = {value} is invalid: {reason}")]
+    InvalidOption { name: &'static str, value: String, reason: &'static str },
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -13,8 +13,6 @@ pub enum Error {
     #[error(transparent)]
     Perception(#[from] humanoidpano::Error),
     #[error(transparent)]
-    Calib(#[from] humanoidpano::calib::CalibError),
-    #[error(transparent)]
     Model(#[from] candle_core::Error),
     #[error("opening {path}")]
     Open { path: PathBuf, source: recording::Error },

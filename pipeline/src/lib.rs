@@ -11,5 +11,6 @@ pub mod info;
 pub mod jobs;
 pub mod model_io;
 pub mod source;
+pub mod train;
 
 pub use error::{Error, Result};

@@ -7,7 +7,7 @@ use std::f32::consts::{PI, TAU};
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
-use super::{CalibError, Result};
+use super::{Error, Result};
 use crate::error::checked_area;
 use crate::fastmath::atan2_f32;
 use crate::image::{RgbImage, bilinear_taps};
@@ -26,12 +26,7 @@ impl GreyImage {
     pub fn from_raw(width: u32, height: u32, data: Vec<f32>) -> Result<Self> {
         let n = checked_area("grey image", width as usize, height as usize)?;
         if data.len() != n {
-            return Err(crate::Error::LengthMismatch {
-                what: "grey image data",
-                expected: n,
-                actual: data.len(),
-            }
-            .into());
+            return Err(Error::LengthMismatch { what: "grey image data", expected: n, actual: data.len() });
         }
         Ok(Self { width, height, data })
     }
@@ -346,21 +341,21 @@ impl AlignmentCost {
         options: CostOptions,
     ) -> Result<Self> {
         if options.bins < 2 || options.bins > 256 {
-            return Err(CalibError::InvalidOption {
+            return Err(Error::InvalidOption {
                 name: "bins",
                 value: options.bins.to_string(),
                 reason: "must be 2 ..= 256",
             });
         }
         if !(options.min_range_m >= 0.0 && options.max_range_m > options.min_range_m) {
-            return Err(CalibError::InvalidOption {
+            return Err(Error::InvalidOption {
                 name: "max_range_m",
                 value: options.max_range_m.to_string(),
                 reason: "must exceed min_range_m >= 0",
             });
         }
         if frames.is_empty() {
-            return Err(CalibError::Nothing { what: "frames" });
+            return Err(Error::NothingUsable { what: "frames" });
         }
         // Range gate and subsampling first; intensity bins are global over all frames.
         let kept: Vec<Vec<LidarPoint>> = frames
@@ -420,7 +415,7 @@ impl AlignmentCost {
             .collect();
         let points: usize = prepared.iter().map(|f| f.positions.len()).sum();
         if points == 0 {
-            return Err(CalibError::Nothing { what: "LiDAR points in range" });
+            return Err(Error::NothingUsable { what: "LiDAR points in range" });
         }
         let equirect = prepared[0].grey.equirect();
         Ok(Self { frames: prepared, options, equirect })
@@ -607,13 +602,13 @@ mod tests {
         let id = Isometry3::IDENTITY;
         assert!(matches!(
             AlignmentCost::new(&[], &id, 8, CostOptions::default()),
-            Err(CalibError::Nothing { .. })
+            Err(Error::NothingUsable { .. })
         ));
         assert!(matches!(
             AlignmentCost::new(std::slice::from_ref(&frame), &id, 8, CostOptions::default()),
-            Err(CalibError::Nothing { .. })
+            Err(Error::NothingUsable { .. })
         ));
         let bad = CostOptions { bins: 1, ..Default::default() };
-        assert!(matches!(AlignmentCost::new(&[frame], &id, 8, bad), Err(CalibError::InvalidOption { .. })));
+        assert!(matches!(AlignmentCost::new(&[frame], &id, 8, bad), Err(Error::InvalidOption { .. })));
     }
 }

@@ -17,20 +17,7 @@ use crate::Isometry3;
 pub use cost::{CalibFrame, GreyImage};
 pub use refine::{RefineOptions, RefineProgress, RefineResult, refine};
 
-/// What can go wrong in calibration on bad input.
-#[derive(Debug, thiserror::Error, Clone, PartialEq)]
-pub enum CalibError {
-    #[error("need at least {needed} point pairs, got {got}")]
-    TooFewPairs { needed: usize, got: usize },
-    #[error("no usable {what}")]
-    Nothing { what: &'static str },
-    #[error("option {name} = {value} is invalid: {reason}")]
-    InvalidOption { name: &'static str, value: String, reason: &'static str },
-    #[error(transparent)]
-    Image(#[from] crate::Error),
-}
-
-pub type Result<T, E = CalibError> = std::result::Result<T, E>;
+pub use crate::error::{Error, Result};
 
 /// The extrinsic moved by a 6-vector `[rx, ry, rz, tx, ty, tz]` (radians, metres): the rotation vector
 /// rotates in `pano` about the camera centre (`exp(r) * R`), the translation is added in `pano`. Rotating

@@ -7,7 +7,7 @@ use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{CalibError, Result, perturb};
+use super::{Error, Result, perturb};
 use crate::{Equirect, Isometry3};
 
 /// A panorama pixel and the LiDAR point that shows the same thing.
@@ -307,17 +307,17 @@ pub fn solve_pairs(
         })
         .collect();
     if usable.len() < MIN_PAIRS {
-        return Err(CalibError::TooFewPairs { needed: MIN_PAIRS, got: usable.len() });
+        return Err(Error::TooFewPairs { needed: MIN_PAIRS, got: usable.len() });
     }
     if equirect.width == 0 || equirect.height == 0 {
-        return Err(CalibError::InvalidOption {
+        return Err(Error::InvalidOption {
             name: "equirect",
             value: format!("{} x {}", equirect.width, equirect.height),
             reason: "panorama must not be empty",
         });
     }
     if !(options.inlier_threshold_deg > 0.0 && options.huber_deg > 0.0) {
-        return Err(CalibError::InvalidOption {
+        return Err(Error::InvalidOption {
             name: "inlier_threshold_deg",
             value: options.inlier_threshold_deg.to_string(),
             reason: "thresholds must be positive",
@@ -489,13 +489,13 @@ mod tests {
         assert!(error_deg_m(&s.pano_from_lidar, &truth()).0 < 0.01);
         assert!(matches!(
             solve_pairs(&p[..2], eq, None, &PairSolveOptions::default()),
-            Err(CalibError::TooFewPairs { needed: 3, got: 2 })
+            Err(Error::TooFewPairs { needed: 3, got: 2 })
         ));
         let mut bad = p.clone();
         bad[0].u = f64::NAN;
         assert!(matches!(
             solve_pairs(&bad, eq, None, &PairSolveOptions::default()),
-            Err(CalibError::TooFewPairs { .. })
+            Err(Error::TooFewPairs { .. })
         ));
     }
 

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cost::{AlignmentCost, CostOptions, CostTerms};
 use super::optimise::{NelderMeadOptions, nelder_mead};
-use super::{CalibError, CalibFrame, Result, perturb};
+use super::{CalibFrame, Error, Result, perturb};
 use crate::Isometry3;
 
 /// How the refinement runs.
@@ -114,9 +114,9 @@ pub fn refine(
     options: &RefineOptions,
     progress: &mut dyn FnMut(&RefineProgress) -> bool,
 ) -> Result<RefineResult> {
-    let first = frames.first().ok_or(CalibError::Nothing { what: "frames" })?;
+    let first = frames.first().ok_or(Error::NothingUsable { what: "frames" })?;
     if !(options.rotation_step_px > 0.0 && options.translation_step_m >= 0.0) {
-        return Err(CalibError::InvalidOption {
+        return Err(Error::InvalidOption {
             name: "rotation_step_px",
             value: options.rotation_step_px.to_string(),
             reason: "steps must be positive",

@@ -4,7 +4,6 @@
 use egui::{Color32, Stroke, Ui, vec2};
 use glam::DVec3;
 use humanoidpano::Equirect;
-use humanoidpano::calib::CalibError;
 use humanoidpano::calib::pairs::{MIN_PAIRS, PairSolveOptions, PointPair, solve_pairs};
 
 use super::CalibPlugin;
@@ -33,7 +32,7 @@ pub(super) struct PairsState {
     pending_pixel: Option<(f64, f64)>,
     /// The LiDAR side of the pair being picked.
     pending_point: Option<DVec3>,
-    solve: Option<Result<SolveSummary, CalibError>>,
+    solve: Option<Result<SolveSummary, humanoidpano::Error>>,
     /// The LiDAR panorama of the frame with this stamp.
     lidar: Option<(u64, Result<LidarPanorama, LidarPanoramaError>)>,
 }
