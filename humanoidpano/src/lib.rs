@@ -1,5 +1,6 @@
 //! The HumanoidPano perception system (panoramic camera + LiDAR -> BEV semantic map).
-//! Owns geometry, the BEV grid, metrics and augmentation; must not know about UI or file formats.
+//! Owns geometry, the BEV grid, the model, metrics, augmentation, calibration maths and the shared colours
+//! (`palette`); must not know about UI, file formats, the synthetic world or process-wide policy.
 //!
 //! # Conventions
 //!
