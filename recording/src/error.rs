@@ -80,10 +80,6 @@ pub enum Error {
     /// An image could not be encoded (JPEG, PNG) for writing.
     #[error("cannot encode {format} image: {reason}")]
     ImageEncode { format: String, reason: String },
-
-    // TODO(#15): remove once synthetic's recorder uses `ImageEncode` (its last user).
-    #[error("MCAP write: {0}")]
-    Write(String),
 }
 
 impl Error {

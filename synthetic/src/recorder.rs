@@ -97,7 +97,7 @@ fn encode_jpeg(rgb: &[u8], width: u32, height: u32, quality: u8) -> Result<Vec<u
     let mut out = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
         .encode(rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| Error::Write(format!("JPEG encoding: {e}")))?;
+        .map_err(|e| Error::ImageEncode { format: "jpeg".into(), reason: e.to_string() })?;
     Ok(out)
 }
 
