@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use mcap::{Compression, WriteOptions, records::MessageHeader};
 use recording::{
     Error,
-    file::{Damage, OpenOptions, Recording},
+    file::{Damage, IndexedBy, OpenOptions, Recording},
 };
 
 const TOPICS: [&str; 2] = ["/a", "/b"];
@@ -86,7 +86,7 @@ fn indexed_and_linear_opening_agree_for_every_layout() {
     let summary_used =
         Recording::from_bytes(write_mcap(chunked(Some(Compression::Zstd)), 50), OpenOptions::default())
             .unwrap();
-    assert!(summary_used.report().used_summary);
+    assert_eq!(summary_used.report().indexed_by, IndexedBy::Summary);
 }
 
 #[test]
@@ -115,7 +115,7 @@ fn truncated_file_recovers_its_prefix_and_says_so() {
     for keep in [bytes.len() - 5, bytes.len() * 2 / 3, bytes.len() / 3, 40] {
         let cut = bytes[..keep].to_vec();
         let recording = Recording::from_bytes(cut.clone(), OpenOptions::default()).unwrap();
-        let damage = &recording.report().damage;
+        let damage = recording.report().damage;
         let truncated = damage.iter().find_map(|d| match d {
             Damage::Truncated { readable_bytes, total_bytes } => Some((*readable_bytes, *total_bytes)),
             _ => None,
@@ -160,7 +160,15 @@ fn bad_chunk_crc_is_a_typed_error() {
     bytes[target] ^= 0x55;
     let indexed = Recording::from_bytes(bytes.clone(), OpenOptions::default()).unwrap();
     let first = indexed.all_messages()[0];
+    assert!(indexed.report().damage.is_empty(), "the summary path opens without decompressing");
     assert!(matches!(indexed.read(&first), Err(Error::BadChunkCrc { .. })), "{:?}", indexed.read(&first));
+    // Found while decoding: listed in the damage, once however often it is read.
+    let _ = indexed.read(&first);
+    let damage = indexed.report().damage;
+    assert!(
+        matches!(&damage[..], [Damage::BadChunk { offset, reason }] if *offset == chunk as u64 && reason.contains("CRC")),
+        "{damage:?}"
+    );
     let linear =
         Recording::from_bytes(bytes.clone(), OpenOptions { force_linear_scan: true, strict: false }).unwrap();
     assert!(
@@ -190,6 +198,11 @@ fn unknown_compression_is_a_typed_error() {
         Err(Error::UnknownCompression { compression }) => assert_eq!(compression, "brot"),
         other => panic!("{other:?}"),
     }
+    let damage = indexed.report().damage;
+    assert!(
+        matches!(&damage[..], [Damage::BadChunk { offset, reason }] if *offset == chunk as u64 && reason.contains("brot")),
+        "{damage:?}"
+    );
     let linear =
         Recording::from_bytes(bytes, OpenOptions { force_linear_scan: true, strict: false }).unwrap();
     assert!(linear.report().damage.iter().any(|d| format!("{d}").contains("brot")));
@@ -246,7 +259,7 @@ mod livox_insta360_fixture {
     use glam::DVec3;
     use hpano_tests::livox_insta360::*;
     use recording::{
-        file::Recording,
+        file::{IndexedBy, Recording},
         frames::{self, FrameIndex, Topics},
         msgs::decode::Decoded,
     };
@@ -262,7 +275,8 @@ mod livox_insta360_fixture {
     #[test]
     fn the_fixture_decodes_exactly() {
         let recording = Recording::open(hpano_tests::fixture("livox_insta360.mcap")).unwrap();
-        assert!(recording.report().used_summary && recording.report().damage.is_empty());
+        assert_eq!(recording.report().indexed_by, IndexedBy::Summary);
+        assert!(recording.report().damage.is_empty());
         assert_eq!(recording.report().profile, "ros2");
         let topics: Vec<&str> = recording.channels().iter().map(|c| c.topic.as_str()).collect();
         assert_eq!(topics, ["/livox/custom", "/livox/lidar", "/pano/image/compressed", "/tf", "/tf_static"]);
@@ -335,4 +349,111 @@ mod livox_insta360_fixture {
         let odom_from_base = tf.lookup("odom", "base_link", START_NS + PERIOD_NS / 2).unwrap();
         assert!((odom_from_base.translation.x - SPEED * 0.05).abs() < 1e-9);
     }
+}
+
+#[test]
+fn a_file_with_nothing_after_the_magic_says_so() {
+    let recording = Recording::from_bytes(recording::file::MAGIC.to_vec(), OpenOptions::default()).unwrap();
+    let damage = recording.report().damage;
+    assert_eq!(damage, [Damage::NothingAfterMagic]);
+    assert_eq!(damage[0].to_string(), "the file holds nothing after its 8-byte MCAP magic");
+    assert!(recording.channels().is_empty());
+    let strict = Recording::from_bytes(
+        recording::file::MAGIC.to_vec(),
+        OpenOptions { strict: true, ..Default::default() },
+    );
+    assert!(strict.is_err());
+}
+
+/// Part `k` of a split bag: `count` messages on both topics, stamps after part `k - 1`'s, channel ids
+/// numbered differently from the other parts' (as each rosbag2 file defines its own).
+fn bag_part(k: u64, count: u64) -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    {
+        let mut writer =
+            mcap::Writer::with_options(&mut out, chunked(Some(Compression::Zstd)).profile("ros2")).unwrap();
+        let schema = writer.add_schema("test_msgs/msg/Blob", "ros2msg", b"uint8[] data").unwrap();
+        let mut channels: Vec<u16> =
+            TOPICS.iter().map(|t| writer.add_channel(schema, t, "cdr", &BTreeMap::new()).unwrap()).collect();
+        if k % 2 == 1 {
+            channels.reverse();
+        }
+        for i in 0..count {
+            let stamp = 1_000_000_000 + (k * count + i) * 10_000_000;
+            let header = MessageHeader {
+                channel_id: channels[(i % 2) as usize],
+                sequence: i as u32,
+                log_time: stamp,
+                publish_time: stamp,
+            };
+            writer.write_to_known_channel(&header, format!("part {k} message {i}").as_bytes()).unwrap();
+        }
+        writer.finish().unwrap();
+    }
+    out.into_inner()
+}
+
+#[test]
+fn a_split_bag_folder_is_one_timeline_and_a_missing_part_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("run");
+    std::fs::create_dir(&bag).unwrap();
+    for k in [0u64, 1, 3] {
+        std::fs::write(bag.join(format!("run_{k}.mcap")), bag_part(k, 40)).unwrap();
+    }
+    std::fs::write(bag.join("run_4.mcap"), b"not an mcap at all").unwrap();
+    // Listed out of order, run_2 missing, run_4 not MCAP.
+    std::fs::write(
+        bag.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  relative_file_paths:\n    - run_3.mcap\n    - run_0.mcap\n    - run_2.mcap\n    - run_1.mcap\n    - run_4.mcap\n",
+    )
+    .unwrap();
+    let recording = Recording::open(&bag).unwrap();
+    let topics: Vec<&str> = recording.channels().iter().map(|c| c.topic.as_str()).collect();
+    assert_eq!(topics, TOPICS, "one channel per topic across parts");
+    let all = recording.all_messages();
+    assert_eq!(all.len(), 120);
+    assert!(all.windows(2).all(|w| w[0].log_time_ns <= w[1].log_time_ns));
+    let texts: Vec<String> =
+        all.iter().map(|m| String::from_utf8(recording.read(m).unwrap().data.to_vec()).unwrap()).collect();
+    assert_eq!(texts[0], "part 0 message 0");
+    assert_eq!(texts[40], "part 1 message 0");
+    assert_eq!(texts[80], "part 3 message 0");
+    // Message i of part k went to channel (i % 2) of that part's list, which odd parts reverse.
+    for (m, text) in all.iter().zip(&texts) {
+        let words: Vec<&str> = text.split(' ').collect();
+        let (k, i): (u64, u64) = (words[1].parse().unwrap(), words[3].parse().unwrap());
+        assert_eq!(recording.channels()[m.channel as usize].topic, TOPICS[((i + k) % 2) as usize], "{text}");
+    }
+    let damage = recording.report().damage;
+    assert!(damage.contains(&Damage::MissingPart { file: "run_2.mcap".into() }), "{damage:?}");
+    assert!(
+        damage.iter().any(|d| matches!(d, Damage::UnreadablePart { file, .. } if file == "run_4.mcap")),
+        "{damage:?}"
+    );
+    let info = recording.bag().unwrap();
+    let listed: Vec<(&str, bool)> =
+        info.parts.iter().map(|p| (p.file.as_str(), p.status == recording::file::PartStatus::Read)).collect();
+    assert_eq!(
+        listed,
+        [
+            ("run_3.mcap", true),
+            ("run_0.mcap", true),
+            ("run_2.mcap", false),
+            ("run_1.mcap", true),
+            ("run_4.mcap", false)
+        ]
+    );
+    assert!(info.parts.iter().filter(|p| p.message_count > 0).all(|p| p.message_count == 40));
+
+    // The recorder died before writing metadata.yaml: the .mcap files, in name order.
+    std::fs::remove_file(bag.join("metadata.yaml")).unwrap();
+    std::fs::remove_file(bag.join("run_4.mcap")).unwrap();
+    let unlisted = Recording::open(&bag).unwrap();
+    assert_eq!(unlisted.all_messages().len(), 120);
+    assert_eq!(unlisted.report().damage, [Damage::NoBagMetadata { files: 3 }]);
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert!(matches!(Recording::open(&empty), Err(Error::BadBag { .. })));
 }

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use pipeline::info::{InfoReport, report};
-use recording::file::Recording;
+use recording::file::{PartStatus, Recording};
 
 #[derive(Debug, clap::Args)]
 pub struct InfoArgs {
-    /// The MCAP recording to summarise (never modified).
+    /// The MCAP recording or rosbag2 bag folder to summarise (never modified).
     pub file: PathBuf,
     /// Print stable JSON for scripts instead of the table (schema: docs/info-json.md).
     #[arg(long)]
@@ -33,6 +33,23 @@ fn print_table(out: &mut impl std::io::Write, report: &InfoReport) -> std::io::R
         report.attachment_count,
         report.indexed_by
     )?;
+    if let Some(bag) = &report.bag {
+        let storage = if bag.storage.is_empty() { "no metadata.yaml" } else { bag.storage.as_str() };
+        writeln!(out, "bag:         {} parts ({storage})", bag.parts.len())?;
+        for part in &bag.parts {
+            let status = match &part.status {
+                PartStatus::Read => format!(
+                    "{} messages, {:.1} MiB, indexed by {}",
+                    part.message_count,
+                    part.bytes as f64 / (1 << 20) as f64,
+                    part.indexed_by.map_or("?", |by| by.as_str())
+                ),
+                PartStatus::Missing => "MISSING".into(),
+                PartStatus::Unreadable { reason } => format!("UNREADABLE: {reason}"),
+            };
+            writeln!(out, "  part:      {}: {status}", part.file)?;
+        }
+    }
     if !report.metadata.is_empty() {
         writeln!(out, "metadata:    {}", report.metadata.join(", "))?;
     }

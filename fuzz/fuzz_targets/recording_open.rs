@@ -1,5 +1,6 @@
 //! The MCAP opener on arbitrary bytes (after the magic, so the fuzzer does not spend its time finding it),
-//! in both recovery and strict mode, then every indexed message read and decoded.
+//! in both recovery and strict mode, through the summary and the linear path, then every indexed message
+//! read and decoded, every attachment read and the damage report (with what reading found) rendered.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -21,5 +22,11 @@ fuzz_target!(|input: &[u8]| {
         };
         let _ =
             decode_message(schema_name, schema_encoding, schema_data, &channel.message_encoding, &raw.data);
+    }
+    for attachment in recording.attachments().iter().take(16) {
+        let _ = recording.attachment_data(attachment);
+    }
+    for damage in recording.report().damage {
+        let _ = damage.to_string();
     }
 });

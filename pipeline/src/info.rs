@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use recording::file::{ChannelInfo, Recording};
+use recording::file::{BagInfo, ChannelInfo, Recording};
 use recording::frames::{self, FrameIndex, Topics};
 use recording::image_decode;
 use recording::msgs::decode::Decoded;
@@ -18,8 +18,11 @@ pub struct InfoReport {
     pub file_bytes: u64,
     pub profile: String,
     pub library: String,
-    /// `summary` when the file's indexes were used, `linear` after a full scan.
+    /// `summary` when the file's indexes were used, `summary+scan` when the data section had to fill in what
+    /// the summary lacks, `linear` after a full scan.
     pub indexed_by: &'static str,
+    /// The rosbag2 bag folder's parts, when `path` is one.
+    pub bag: Option<BagInfo>,
     pub chunk_count: usize,
     pub attachment_count: usize,
     pub metadata: Vec<String>,
@@ -202,7 +205,6 @@ fn topic_report(recording: &Recording, channel_index: u32, channel: &ChannelInfo
 
 /// Builds the report (decodes every message's header; chunk data is decompressed once each).
 pub fn report(recording: &Recording, path: &Path) -> InfoReport {
-    let open = recording.report();
     let topics: Vec<TopicReport> = recording
         .channels()
         .iter()
@@ -231,13 +233,16 @@ pub fn report(recording: &Recording, path: &Path) -> InfoReport {
             }
         }
     }
+    // Taken after the topics were decoded: chunks that failed their CRC or decompression then are listed.
+    let open = recording.report();
     InfoReport {
         version: 1,
         path: path.display().to_string(),
         file_bytes: open.file_bytes,
         profile: open.profile.clone(),
         library: open.library.clone(),
-        indexed_by: if open.used_summary { "summary" } else { "linear" },
+        indexed_by: open.indexed_by.as_str(),
+        bag: recording.bag().cloned(),
         chunk_count: open.chunk_count,
         attachment_count: open.attachment_count,
         metadata: recording.metadata().iter().map(|m| m.name.clone()).collect(),

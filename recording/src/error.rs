@@ -68,6 +68,9 @@ pub enum Error {
     )]
     BadChunkCrc { chunk_offset: u64, saved: u32, calculated: u32 },
 
+    #[error("{path} is not a readable rosbag2 bag folder: {reason}")]
+    BadBag { path: PathBuf, reason: String },
+
     #[error("corrupt record at byte {offset}: {reason}")]
     CorruptRecord { offset: u64, reason: String },
 

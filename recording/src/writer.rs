@@ -2,13 +2,15 @@
 //! atomic output (temp file + rename) and copy-and-add of an existing recording. Never modifies its input.
 
 use std::borrow::Cow;
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::records::{MessageHeader, Metadata, Record};
+use mcap::records::{MessageHeader, Metadata};
+
+use crate::file::{OpenOptions, Recording, SchemaInfo};
 
 use crate::msgs::cdr::CdrWriter;
 use crate::msgs::ros2::Ros2Message;
@@ -293,10 +295,16 @@ fn same_file(a: &Path, b: &Path) -> bool {
     matches!((canonical(a), canonical(b)), (Some(x), Some(y)) if x == y)
 }
 
-/// Copies every record of the MCAP `input` that a reader needs (schemas, channels, messages with their ids,
-/// sequences and times, attachments, metadata, private records) into a new recording at `output`, keeping
-/// the input's profile, and returns the unfinished writer so the caller can add channels, messages and
-/// metadata before [`RecordingWriter::finish`]. Indexes and statistics are rebuilt.
+/// Copies every record of the recording `input` (an MCAP file or a rosbag2 bag folder) that a reader needs
+/// (schemas, channels, messages with their sequences and times, attachments, metadata) into a new recording
+/// at `output`, keeping the input's profile, and returns the unfinished writer so the caller can add
+/// channels, messages and metadata before [`RecordingWriter::finish`]. Indexes and statistics are rebuilt.
+/// Messages are copied in log-time order. Channel and schema ids are kept for a single file; the parts of a
+/// bag number theirs independently, so a bag's are renumbered. Private records (opcode >= 0x80) are not
+/// copied: the reader does not keep them.
+///
+/// The input is read through [`Recording`](crate::file::Recording), strictly: a damaged input is an error
+/// (a copy of part of a recording would pass for the whole).
 ///
 /// Channels whose topic is in `drop_topics` are left out (to replace, say, an older prediction).
 /// `on_message` is called after each copied message, so new messages can be interleaved in time
@@ -317,127 +325,107 @@ where
             value: output.display().to_string(),
         });
     }
-    let file = File::open(input).map_err(|e| Error::io(input, e))?;
-    // SAFETY: the map is only read; like every mmap-based reader we rely on nobody truncating the input
-    // while we copy it.
-    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(input, e))?;
-    if map.is_empty() {
-        return Err(Error::EmptyFile { path: input.to_path_buf() });
-    }
-
-    let mut records = mcap::read::ChunkFlattener::new(&map)?;
-    let profile = match records.next() {
-        Some(Ok(Record::Header(header))) => header.profile,
-        Some(Err(e)) => return Err(e.into()),
-        _ => return Err(Error::NotMcap { found: map.iter().take(8).copied().collect() }),
-    };
+    let recording = Recording::open_with(input, OpenOptions { strict: true, force_linear_scan: false })?;
+    let profile = recording.report().profile;
     let mut copier = Copier {
         writer: RecordingWriter::create_with_profile(output, options, &profile)?,
         drop_topics,
-        schemas_by_id: HashMap::new(),
-        channels_by_id: HashMap::new(),
-        dropped: HashSet::new(),
+        schemas: Vec::new(),
+        channels: Vec::new(),
     };
-    // Register the input's schemas and channels first, so that channels the callback adds never take
-    // an id that a later record of the input uses.
-    let (schemas, channels) = input_schemas_and_channels(&map)?;
-    for schema in &schemas {
-        copier.schema(schema.id, &schema.name, &schema.encoding, &schema.data)?;
+    // Register every schema and channel first, so that channels the callback adds never take an id that
+    // the input uses.
+    let renumber = recording.bag().is_some();
+    for (position, channel) in recording.channels().iter().enumerate() {
+        let id = if renumber { position as u16 + 1 } else { channel.id };
+        copier.channel(channel, id, renumber)?;
     }
-    for channel in channels {
-        copier.channel(channel)?;
+    for metadata in recording.metadata() {
+        copier.writer.mcap()?.write_metadata(metadata)?;
     }
-
-    for record in records {
-        let Copier { writer: w, channels_by_id, dropped, .. } = &mut copier;
-        match record? {
-            Record::Schema { header, data } => {
-                copier.schema(header.id, &header.name, &header.encoding, &data)?
-            }
-            Record::Channel(channel) => copier.channel(channel)?,
-            Record::Message { header, data } => {
-                if dropped.contains(&header.channel_id) {
-                    continue;
-                }
-                w.mcap()?.write_to_known_channel(&header, &data)?;
-                let channel = channels_by_id
-                    .get(&header.channel_id)
-                    .ok_or(mcap::McapError::UnknownChannel(header.sequence, header.channel_id))?;
-                if let Some(info) = w.channels.get_mut(&channel.topic)
-                    && info.id == channel.id
-                {
-                    info.next_sequence = info.next_sequence.max(header.sequence.wrapping_add(1));
-                }
-                let message = mcap::Message {
-                    channel: channel.clone(),
-                    sequence: header.sequence,
-                    log_time: header.log_time,
-                    publish_time: header.publish_time,
-                    data,
-                };
-                on_message(&message, w)?;
-            }
-            Record::Attachment { header, data, .. } => {
-                w.mcap()?.attach(&mcap::Attachment {
-                    log_time: header.log_time,
-                    create_time: header.create_time,
-                    name: header.name,
-                    media_type: header.media_type,
-                    data,
-                })?;
-            }
-            Record::Metadata(metadata) => w.mcap()?.write_metadata(&metadata)?,
-            Record::Unknown { opcode, data } if opcode >= 0x80 => {
-                w.mcap()?.write_private_record(opcode, &data, Default::default())?;
-            }
-            // Chunks arrive flattened; indexes, statistics, summary offsets and the footer are rebuilt.
-            _ => {}
+    for attachment in recording.attachments() {
+        let data = recording.attachment_data(attachment)?;
+        copier.writer.mcap()?.attach(&mcap::Attachment {
+            log_time: attachment.log_time_ns,
+            create_time: attachment.create_time_ns,
+            name: attachment.name.clone(),
+            media_type: attachment.media_type.clone(),
+            data: Cow::Borrowed(data),
+        })?;
+    }
+    for message in recording.all_messages() {
+        let Some(channel) = copier.channels[message.channel as usize].clone() else { continue };
+        let raw = recording.read(&message)?;
+        let header = MessageHeader {
+            channel_id: channel.id,
+            sequence: raw.sequence,
+            log_time: raw.log_time_ns,
+            publish_time: raw.publish_time_ns,
+        };
+        let w = &mut copier.writer;
+        w.mcap()?.write_to_known_channel(&header, &raw.data)?;
+        if let Some(info) = w.channels.get_mut(&channel.topic)
+            && info.id == channel.id
+        {
+            info.next_sequence = info.next_sequence.max(raw.sequence.wrapping_add(1));
         }
+        let message = mcap::Message {
+            channel,
+            sequence: raw.sequence,
+            log_time: raw.log_time_ns,
+            publish_time: raw.publish_time_ns,
+            data: Cow::Borrowed(&raw.data),
+        };
+        on_message(&message, w)?;
     }
     Ok(copier.writer)
 }
 
-/// The copy in progress: the output and what it knows of the input's schemas and channels.
+/// The copy in progress: the output, and per input channel (by position) the output's channel (`None`:
+/// dropped).
 struct Copier<'d> {
     writer: RecordingWriter,
     drop_topics: &'d [&'d str],
-    schemas_by_id: HashMap<u16, Arc<mcap::Schema<'static>>>,
-    channels_by_id: HashMap<u16, ChannelArc>,
-    dropped: HashSet<u16>,
+    /// Input schemas already written, with their output id.
+    schemas: Vec<(Arc<SchemaInfo>, Arc<mcap::Schema<'static>>)>,
+    channels: Vec<Option<ChannelArc>>,
 }
 
 impl Copier<'_> {
-    fn schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) -> Result<()> {
-        self.writer.mcap()?.add_schema_with_id(id, name, encoding, data)?;
-        self.schemas_by_id.entry(id).or_insert_with(|| {
-            Arc::new(mcap::Schema {
-                id,
-                name: name.to_owned(),
-                encoding: encoding.to_owned(),
-                data: Cow::Owned(data.to_vec()),
-            })
-        });
-        Ok(())
-    }
-
-    fn channel(&mut self, channel: mcap::records::Channel) -> Result<()> {
+    /// Writes `channel` (and its schema, the first time) under `id`; `renumber` numbers schemas anew too.
+    fn channel(&mut self, channel: &crate::file::ChannelInfo, id: u16, renumber: bool) -> Result<()> {
         if self.drop_topics.contains(&channel.topic.as_str()) {
-            self.dropped.insert(channel.id);
+            self.channels.push(None);
             return Ok(());
         }
-        let schema = match channel.schema_id {
-            0 => None,
-            id => Some(
-                self.schemas_by_id
-                    .get(&id)
-                    .cloned()
-                    .ok_or(mcap::McapError::UnknownSchema(channel.topic.clone(), id))?,
-            ),
+        let schema = match &channel.schema {
+            None => None,
+            Some(info) => Some(match self.schemas.iter().find(|(known, _)| known == info) {
+                Some((_, schema)) => schema.clone(),
+                None => {
+                    let schema_id = if renumber { self.schemas.len() as u16 + 1 } else { info.id };
+                    self.writer.mcap()?.add_schema_with_id(
+                        schema_id,
+                        &info.name,
+                        &info.encoding,
+                        &info.data,
+                    )?;
+                    let schema = Arc::new(mcap::Schema {
+                        id: schema_id,
+                        name: info.name.clone(),
+                        encoding: info.encoding.clone(),
+                        data: Cow::Owned(info.data.to_vec()),
+                    });
+                    self.schemas.push((info.clone(), schema.clone()));
+                    schema
+                }
+            }),
         };
+        let schema_id = schema.as_ref().map_or(0, |s| s.id);
         let w = &mut self.writer;
         w.mcap()?.add_channel_with_id(
-            channel.id,
-            channel.schema_id,
+            id,
+            schema_id,
             &channel.topic,
             &channel.message_encoding,
             &channel.metadata,
@@ -447,63 +435,15 @@ impl Copier<'_> {
             if let Some(schema) = &schema {
                 w.schema_ids.entry(schema.name.clone()).or_insert(schema.id);
             }
-            w.channels
-                .insert(channel.topic.clone(), ChannelInfo { id: channel.id, schema_name, next_sequence: 0 });
+            w.channels.insert(channel.topic.clone(), ChannelInfo { id, schema_name, next_sequence: 0 });
         }
-        self.channels_by_id.entry(channel.id).or_insert_with(|| {
-            Arc::new(mcap::Channel {
-                id: channel.id,
-                topic: channel.topic,
-                schema,
-                message_encoding: channel.message_encoding,
-                metadata: channel.metadata,
-            })
-        });
+        self.channels.push(Some(Arc::new(mcap::Channel {
+            id,
+            topic: channel.topic.clone(),
+            schema,
+            message_encoding: channel.message_encoding.clone(),
+            metadata: channel.metadata.clone(),
+        })));
         Ok(())
     }
-}
-
-/// Every schema and channel of an MCAP, sorted by id: from its summary, or by reading the whole file
-/// when it has none.
-fn input_schemas_and_channels(
-    map: &[u8],
-) -> Result<(Vec<Arc<mcap::Schema<'static>>>, Vec<mcap::records::Channel>)> {
-    let mut schemas: BTreeMap<u16, Arc<mcap::Schema<'static>>> = BTreeMap::new();
-    let mut channels: BTreeMap<u16, mcap::records::Channel> = BTreeMap::new();
-    match mcap::Summary::read(map) {
-        Ok(Some(summary)) if !summary.channels.is_empty() => {
-            schemas.extend(summary.schemas.iter().map(|(&id, s)| (id, s.clone())));
-            channels.extend(summary.channels.iter().map(|(&id, c)| {
-                let channel = mcap::records::Channel {
-                    id,
-                    schema_id: c.schema.as_ref().map_or(0, |s| s.id),
-                    topic: c.topic.clone(),
-                    message_encoding: c.message_encoding.clone(),
-                    metadata: c.metadata.clone(),
-                };
-                (id, channel)
-            }));
-        }
-        _ => {
-            for record in mcap::read::ChunkFlattener::new(map)? {
-                match record? {
-                    Record::Schema { header, data } => {
-                        schemas.entry(header.id).or_insert_with(|| {
-                            Arc::new(mcap::Schema {
-                                id: header.id,
-                                name: header.name,
-                                encoding: header.encoding,
-                                data: Cow::Owned(data.into_owned()),
-                            })
-                        });
-                    }
-                    Record::Channel(channel) => {
-                        channels.entry(channel.id).or_insert(channel);
-                    }
-                    _ => {}
-                }
-            }
-        }
-    }
-    Ok((schemas.into_values().collect(), channels.into_values().collect()))
 }

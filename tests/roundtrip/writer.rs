@@ -169,10 +169,16 @@ fn copy_and_add_keeps_everything_and_adds_channels() -> Result<()> {
             })
             .collect()
     };
-    let original: Vec<_> = read_all(&before)?.into_iter().filter(|m| m.0 != "/humanoidpano/sda").collect();
+    let mut original: Vec<_> =
+        read_all(&before)?.into_iter().filter(|m| m.0 != "/humanoidpano/sda").collect();
     let copied = read_all(&after)?;
     let (added, kept): (Vec<_>, Vec<_>) = copied.into_iter().partition(|m| m.0 == "/humanoidpano/bev/pred");
-    assert_eq!(kept, original);
+    // The copy is in log-time order (ties in channel order); the input was written in another order.
+    assert!(kept.windows(2).all(|w| w[0].2 <= w[1].2), "log-time order");
+    let mut kept_sorted = kept.clone();
+    kept_sorted.sort();
+    original.sort();
+    assert_eq!(kept_sorted, original);
     assert_eq!(added.len(), 3);
     assert_eq!(
         added.iter().map(|m| (m.1, m.2)).collect::<Vec<_>>(),

@@ -1,12 +1,16 @@
 //! The index under construction while a file is opened: schemas, channels, message references, chunk
 //! locations, metadata and the damage report. Must not decide how records are found (`summary`, `recovery`).
 
-use std::{collections::BTreeMap, path::PathBuf, sync::Arc};
+use std::{
+    collections::{BTreeMap, BTreeSet},
+    path::PathBuf,
+    sync::Arc,
+};
 
 use mcap::records::{self, Record, op};
 
 use super::{
-    info::{ChannelInfo, Damage, Location, MessageRef, OpenOptions, OpenReport, SchemaInfo},
+    info::{AttachmentInfo, ChannelInfo, Damage, Location, MessageRef, OpenOptions, OpenReport, SchemaInfo},
     records::{ChunkLoc, RECORD_PREFIX, parse_checked, parse_message_header, read_record},
 };
 use crate::{Error, Result};
@@ -17,12 +21,17 @@ pub(super) type FoundMessage = (u16, u64, Location);
 pub(super) struct IndexBuilder<'b> {
     pub(super) path: PathBuf,
     pub(super) bytes: &'b [u8],
+    /// Which file of the recording this is (0 for a single file).
+    pub(super) part: u16,
     pub(super) options: OpenOptions,
     pub(super) schemas: BTreeMap<u16, Arc<SchemaInfo>>,
     pub(super) channels: BTreeMap<u16, ChannelInfo>,
     pub(super) messages: BTreeMap<u16, Vec<MessageRef>>,
     pub(super) chunks: Vec<ChunkLoc>,
+    /// Chunks (indexes into `chunks`) whose records were decompressed and scanned while opening.
+    pub(super) scanned_chunks: BTreeSet<u32>,
     pub(super) metadata: Vec<records::Metadata>,
+    pub(super) attachments: Vec<AttachmentInfo>,
     pub(super) report: OpenReport,
 }
 
@@ -33,10 +42,24 @@ impl IndexBuilder<'_> {
                 Damage::Truncated { readable_bytes, total_bytes } => {
                     Error::TruncatedFile { path: self.path.clone(), readable_bytes, total_bytes }
                 }
-                Damage::BadSummary { reason } | Damage::SkippedChunk { reason, .. } => {
-                    Error::CorruptRecord { offset: 0, reason }
-                }
+                Damage::BadSummary { reason }
+                | Damage::SkippedChunk { reason, .. }
+                | Damage::BadChunk { reason, .. } => Error::CorruptRecord { offset: 0, reason },
                 Damage::CorruptRecord { offset, reason } => Error::CorruptRecord { offset, reason },
+                Damage::NothingAfterMagic => Error::CorruptRecord {
+                    offset: mcap::MAGIC.len() as u64,
+                    reason: "nothing after the magic".into(),
+                },
+                other @ (Damage::MissingPart { .. }
+                | Damage::UnreadablePart { .. }
+                | Damage::NoBagMetadata { .. }
+                | Damage::InPart { .. }) => Error::CorruptRecord { offset: 0, reason: other.to_string() },
+                Damage::UndefinedChannel { channel_id, messages } => Error::CorruptRecord {
+                    offset: 0,
+                    reason: format!(
+                        "{messages} messages on channel {channel_id}, which the file never defines"
+                    ),
+                },
             });
         }
         self.report.damage.push(damage);
@@ -65,7 +88,12 @@ impl IndexBuilder<'_> {
     }
 
     pub(super) fn add_message(&mut self, channel_id: u16, log_time_ns: u64, location: Location) {
-        self.messages.entry(channel_id).or_default().push(MessageRef { log_time_ns, channel: 0, location });
+        self.messages.entry(channel_id).or_default().push(MessageRef {
+            log_time_ns,
+            channel: 0,
+            part: self.part,
+            location,
+        });
     }
 
     /// The messages inside a decompressed chunk (schemas and channels defined there are added).
@@ -98,13 +126,23 @@ impl IndexBuilder<'_> {
         Ok(())
     }
 
-    /// Records chunk `loc` and the messages found in it.
-    pub(super) fn add_chunk(&mut self, loc: ChunkLoc, found: Vec<FoundMessage>) {
+    /// Records chunk `loc` and the messages found in it; `scanned` when its records were decompressed.
+    pub(super) fn add_chunk(&mut self, loc: ChunkLoc, found: Vec<FoundMessage>, scanned: bool) {
+        if scanned {
+            self.scanned_chunks.insert(self.chunks.len() as u32);
+        }
         self.chunks.push(loc);
         for (channel_id, log_time, location) in found {
             self.add_message(channel_id, log_time, location);
         }
     }
+}
+
+/// Channel ids that messages name but no channel record defines, and channels whose (non-zero) schema no
+/// schema record defines: what the summary path must still look for inside the chunks.
+pub(super) fn missing_definitions(builder: &IndexBuilder<'_>) -> bool {
+    builder.messages.keys().any(|id| !builder.channels.contains_key(id))
+        || builder.channels.values().any(|c| c.schema_id != 0 && !builder.schemas.contains_key(&c.schema_id))
 }
 
 /// The text a [`Damage`] entry carries for `err`: the bare reason of a corrupt record (the entry names the

@@ -53,6 +53,20 @@ impl ChannelInfo {
     }
 }
 
+/// An attachment record: what it says of itself, and where its data lies.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AttachmentInfo {
+    pub name: String,
+    pub media_type: String,
+    pub log_time_ns: u64,
+    pub create_time_ns: u64,
+    pub data_len: u64,
+    /// Which file of the recording holds it (0 for a single file).
+    pub(super) part: u16,
+    /// File offset of the record's opcode.
+    pub(super) offset: u64,
+}
+
 /// Where a message's record lives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum Location {
@@ -68,6 +82,8 @@ pub struct MessageRef {
     pub log_time_ns: u64,
     /// Index into [`Recording::channels`](super::Recording::channels).
     pub channel: u32,
+    /// Which file of the recording holds it (0 for a single file).
+    pub(super) part: u16,
     pub(super) location: Location,
 }
 
@@ -78,8 +94,24 @@ pub enum Damage {
     Truncated { readable_bytes: u64, total_bytes: u64 },
     /// The summary section could not be used; the file was scanned linearly instead.
     BadSummary { reason: String },
-    /// A chunk was skipped.
+    /// A chunk was skipped while opening (it failed its CRC, did not decompress or held broken records).
     SkippedChunk { offset: u64, reason: String },
+    /// A chunk that failed its CRC or decompression when its messages were read (the summary path does not
+    /// decompress chunks to open): its messages are listed but unreadable.
+    BadChunk { offset: u64, reason: String },
+    /// The file is the 8-byte magic and nothing else: no header, no records.
+    NothingAfterMagic,
+    /// Messages on a channel id that no channel record of the file defines (they are left out).
+    UndefinedChannel { channel_id: u16, messages: u64 },
+    /// A file that a bag's `metadata.yaml` lists is not there (the rest of the bag is read).
+    MissingPart { file: String },
+    /// A file of a bag could not be opened at all (the rest of the bag is read).
+    UnreadablePart { file: String, reason: String },
+    /// A bag folder without `metadata.yaml` (a recorder that did not finish writes none): its `.mcap`
+    /// files were read in name order.
+    NoBagMetadata { files: usize },
+    /// Damage inside one file of a bag.
+    InPart { file: String, damage: Box<Damage> },
     /// Scanning stopped at a record that could not be parsed.
     CorruptRecord { offset: u64, reason: String },
 }
@@ -94,6 +126,22 @@ impl std::fmt::Display for Damage {
             ),
             Damage::BadSummary { reason } => write!(f, "summary unusable ({reason}); scanned linearly"),
             Damage::SkippedChunk { offset, reason } => write!(f, "skipped chunk at byte {offset}: {reason}"),
+            Damage::BadChunk { offset, reason } => {
+                write!(f, "chunk at byte {offset} is unreadable ({reason}); its messages cannot be read")
+            }
+            Damage::NothingAfterMagic => write!(f, "the file holds nothing after its 8-byte MCAP magic"),
+            Damage::MissingPart { file } => write!(f, "{file}: listed in metadata.yaml but missing; skipped"),
+            Damage::UnreadablePart { file, reason } => write!(f, "{file}: unreadable ({reason}); skipped"),
+            Damage::NoBagMetadata { files } => {
+                write!(f, "no metadata.yaml: read the folder's {files} .mcap files in name order")
+            }
+            Damage::InPart { file, damage } => write!(f, "{file}: {damage}"),
+            Damage::UndefinedChannel { channel_id, messages } => {
+                write!(
+                    f,
+                    "{messages} messages on channel {channel_id}, which the file never defines, left out"
+                )
+            }
             Damage::CorruptRecord { offset, reason } => {
                 write!(f, "stopped at corrupt record at byte {offset}: {reason}")
             }
@@ -101,12 +149,43 @@ impl std::fmt::Display for Damage {
     }
 }
 
+/// How a file was indexed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub enum IndexedBy {
+    /// The summary's schemas, channels and chunk indexes, and the message indexes: no chunk was decompressed.
+    #[serde(rename = "summary")]
+    Summary,
+    /// The summary for what it holds; the rest (chunks it does not index, chunks without message indexes,
+    /// channels or schemas it does not repeat) read from the data section.
+    #[serde(rename = "summary+scan")]
+    SummaryAndScan,
+    /// Record by record, every chunk decompressed: no summary, an unusable one, or asked for.
+    #[default]
+    #[serde(rename = "linear")]
+    Linear,
+}
+
+impl IndexedBy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            IndexedBy::Summary => "summary",
+            IndexedBy::SummaryAndScan => "summary+scan",
+            IndexedBy::Linear => "linear",
+        }
+    }
+}
+
+impl std::fmt::Display for IndexedBy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// How the file was opened.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct OpenReport {
     pub file_bytes: u64,
-    /// The summary's chunk and message indexes were used (no chunk was decompressed to open).
-    pub used_summary: bool,
+    pub indexed_by: IndexedBy,
     pub profile: String,
     pub library: String,
     pub chunk_count: usize,

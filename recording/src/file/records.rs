@@ -3,6 +3,7 @@
 
 use mcap::records::{self, Record, op};
 
+use super::info::AttachmentInfo;
 use crate::{Error, Result};
 
 /// Opcode (1) + record length (8).
@@ -152,6 +153,47 @@ pub(super) fn parse_message_header(body: &[u8], offset: u64) -> Result<records::
         log_time: u64_at(6),
         publish_time: u64_at(14),
     })
+}
+
+/// Where an attachment record's data lies in its body, and the CRC stored after it (0: none).
+pub(super) struct AttachmentBody {
+    pub(super) data: std::ops::Range<usize>,
+    pub(super) crc: u32,
+}
+
+/// Parses an attachment record body (log time, create time, name, media type, data, CRC; trailing bytes
+/// skipped). The returned info's `part` is 0 and `offset` is `offset`.
+pub(super) fn parse_attachment(body: &[u8], offset: u64) -> Result<(AttachmentInfo, AttachmentBody)> {
+    let mut c = Cursor { body, at: 0, record_offset: offset };
+    c.skip(16)?;
+    let log_time_ns = u64::from_le_bytes(body[0..8].try_into().expect("8 bytes"));
+    let create_time_ns = u64::from_le_bytes(body[8..16].try_into().expect("8 bytes"));
+    let text = |c: &mut Cursor<'_>| -> Result<String> {
+        let start = c.at + 4;
+        let len = c.prefixed()?;
+        String::from_utf8(body[start..start + len].to_vec()).map_err(|_| Error::CorruptRecord {
+            offset,
+            reason: "attachment name or media type is not UTF-8".into(),
+        })
+    };
+    let name = text(&mut c)?;
+    let media_type = text(&mut c)?;
+    let len_at = c.at;
+    c.skip(8)?;
+    let data_len = u64::from_le_bytes(body[len_at..len_at + 8].try_into().expect("8 bytes"));
+    let data_start = c.at;
+    c.skip(
+        usize::try_from(data_len).map_err(|_| Error::CorruptRecord {
+            offset,
+            reason: format!("attachment of {data_len} bytes"),
+        })?,
+    )?;
+    let data = data_start..c.at;
+    let crc_at = c.at;
+    c.skip(4)?;
+    let crc = u32::from_le_bytes(body[crc_at..crc_at + 4].try_into().expect("4 bytes"));
+    let info = AttachmentInfo { name, media_type, log_time_ns, create_time_ns, data_len, part: 0, offset };
+    Ok((info, AttachmentBody { data, crc }))
 }
 
 /// Parses a chunk record body into its location (data range relative to the file).

@@ -1,5 +1,10 @@
-//! The fast path of opening: the footer's summary section (schemas, channels, chunk indexes) and each
-//! chunk's message indexes, without decompressing chunks. Must fall back (return `false`), not guess.
+//! The fast path of opening: the footer's summary section (schemas, channels, statistics, chunk indexes)
+//! and each chunk's message indexes, without decompressing chunks. The summary is used only for what it
+//! really holds: chunks it does not index, chunks without message indexes and definitions it does not
+//! repeat are found in the data section (`recovery`'s walk), and decompressed only when nothing else
+//! tells. Must fall back (return `None`), not guess.
+
+use std::collections::BTreeSet;
 
 use mcap::{
     MAGIC,
@@ -8,121 +13,126 @@ use mcap::{
 
 use super::{
     compression::decompress_chunk,
-    index::{IndexBuilder, damage_reason},
-    info::{Damage, Location},
-    records::{RECORD_PREFIX, parse_checked, parse_chunk, read_record, record_body},
+    index::{FoundMessage, IndexBuilder, missing_definitions},
+    info::{Damage, IndexedBy, Location},
+    records::{ChunkLoc, RECORD_PREFIX, parse_checked, parse_chunk, read_record, record_body},
 };
 use crate::{Error, Result};
 
+/// What a usable summary section holds, beyond the schemas and channels it adds to the index directly.
+pub(super) struct Summary {
+    /// File offset of the summary section: the end of the data section.
+    pub(super) start: u64,
+    pub(super) chunk_indexes: Vec<records::ChunkIndex>,
+    pub(super) statistics: Option<records::Statistics>,
+}
+
 impl IndexBuilder<'_> {
-    /// Uses the footer's summary section: schemas, channels, chunk indexes and each chunk's message
-    /// indexes. `Ok(false)` when there is no usable summary (then the caller scans linearly).
-    pub(super) fn try_summary(&mut self) -> Result<bool> {
+    /// Reads the footer and the summary section; `Ok(None)` when the file has no usable summary (then the
+    /// caller scans linearly). Schemas and channels it repeats are added to the index.
+    pub(super) fn read_summary(&mut self) -> Result<Option<Summary>> {
         let bytes = self.bytes;
         const FOOTER_RECORD: usize = RECORD_PREFIX + 20;
         let total = bytes.len();
         if total < MAGIC.len() * 2 + FOOTER_RECORD || &bytes[total - MAGIC.len()..] != MAGIC {
-            return Ok(false); // No end magic: truncated or still being written. The linear scan says so.
+            return Ok(None); // No end magic: truncated or still being written. The linear scan says so.
         }
+        // The footer cannot be padded (the specification fixes its length), so it sits at a fixed offset.
         let footer_at = (total - MAGIC.len() - FOOTER_RECORD) as u64;
         let footer = match read_record(bytes, footer_at)? {
             Some((op::FOOTER, body)) if body.len() == 20 => body,
             _ => {
                 self.damage(Damage::BadSummary { reason: "no footer record before the end magic".into() })?;
-                return Ok(false);
+                return Ok(None);
             }
         };
-        let summary_start = u64::from_le_bytes(footer[0..8].try_into().expect("8 bytes"));
-        if summary_start == 0 {
-            return Ok(false); // A valid file without a summary.
+        let start = u64::from_le_bytes(footer[0..8].try_into().expect("8 bytes"));
+        if start == 0 {
+            return Ok(None); // A valid file without a summary.
         }
-        if summary_start < MAGIC.len() as u64 || summary_start > footer_at {
-            self.damage(Damage::BadSummary {
-                reason: format!("summary offset {summary_start} out of range"),
-            })?;
-            return Ok(false);
+        if start < MAGIC.len() as u64 || start > footer_at {
+            self.damage(Damage::BadSummary { reason: format!("summary offset {start} out of range") })?;
+            return Ok(None);
         }
-        let mut chunk_indexes = Vec::new();
-        let mut offset = summary_start;
+        let mut summary = Summary { start, chunk_indexes: Vec::new(), statistics: None };
+        let (mut schemas, mut channels) = (Vec::new(), Vec::new());
+        let mut offset = start;
         while offset < footer_at {
             let Some((opcode, body)) = read_record(bytes, offset)? else {
                 self.damage(Damage::BadSummary { reason: format!("summary record at {offset} overruns") })?;
-                return Ok(false);
+                return Ok(None);
             };
-            // Metadata, attachment indexes and summary offsets are not needed to index the file.
-            if !matches!(opcode, op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::STATISTICS) {
-                offset += (RECORD_PREFIX + body.len()) as u64;
-                continue;
-            }
-            let record = match parse_checked(opcode, body, offset) {
-                Ok(record) => record,
-                Err(err) => {
-                    self.damage(Damage::BadSummary { reason: err.to_string() })?;
-                    return Ok(false);
-                }
-            };
-            match record {
-                Record::Schema { header, data } => self.add_schema(header, &data),
-                Record::Channel(channel) => self.add_channel(channel),
-                Record::ChunkIndex(index) => chunk_indexes.push(index),
-                Record::Statistics(stats) => self.report.attachment_count = stats.attachment_count as usize,
-                _ => {}
-            }
-            offset += (RECORD_PREFIX + body.len()) as u64;
-        }
-        if chunk_indexes.is_empty() && self.has_data_records(summary_start) {
-            return Ok(false); // Unchunked messages: only a scan finds them.
-        }
-        self.read_header_and_metadata(summary_start)?;
-        for index in chunk_indexes {
-            if let Err(err) = self.index_chunk(&index) {
-                let reason = err.to_string();
-                self.damage(Damage::SkippedChunk { offset: index.chunk_start_offset, reason })?;
-            }
-        }
-        Ok(true)
-    }
-
-    /// Whether the data section holds anything but the header, metadata and chunk-level records.
-    fn has_data_records(&self, data_end: u64) -> bool {
-        let mut offset = MAGIC.len() as u64;
-        while offset < data_end {
-            match read_record(self.bytes, offset) {
-                Ok(Some((opcode, body))) => {
-                    if opcode == op::MESSAGE {
-                        return true;
-                    }
-                    if opcode == op::CHUNK || opcode == op::DATA_END {
-                        return false;
-                    }
-                    offset += (RECORD_PREFIX + body.len()) as u64;
-                }
-                _ => return false,
-            }
-        }
-        false
-    }
-
-    /// Header and metadata records of the data section (metadata lives there, not in the summary).
-    fn read_header_and_metadata(&mut self, data_end: u64) -> Result<()> {
-        let mut offset = MAGIC.len() as u64;
-        while offset < data_end {
-            let Some((opcode, body)) = read_record(self.bytes, offset)? else { break };
-            match opcode {
-                op::HEADER | op::METADATA => match parse_checked(opcode, body, offset) {
-                    Ok(Record::Header(header)) => {
-                        self.report.profile = header.profile;
-                        self.report.library = header.library;
-                    }
-                    Ok(Record::Metadata(metadata)) => self.metadata.push(metadata),
+            // Metadata and attachment indexes and summary offsets are not needed: the data section's walk
+            // finds metadata and attachments itself.
+            if matches!(opcode, op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::STATISTICS) {
+                match parse_checked(opcode, body, offset) {
+                    Ok(Record::Schema { header, data }) => schemas.push((header, data.into_owned())),
+                    Ok(Record::Channel(channel)) => channels.push(channel),
+                    Ok(Record::ChunkIndex(index)) => summary.chunk_indexes.push(index),
+                    Ok(Record::Statistics(stats)) => summary.statistics = Some(stats),
                     Ok(_) => {}
-                    Err(err) => self.damage(Damage::CorruptRecord { offset, reason: damage_reason(err) })?,
-                },
-                op::ATTACHMENT => {}
-                op::DATA_END => break,
-                _ => {}
+                    Err(err) => {
+                        self.damage(Damage::BadSummary { reason: err.to_string() })?;
+                        return Ok(None);
+                    }
+                }
             }
             offset += (RECORD_PREFIX + body.len()) as u64;
+        }
+        for (header, data) in schemas {
+            self.add_schema(header, &data);
+        }
+        for channel in channels {
+            self.add_channel(channel);
+        }
+        Ok(Some(summary))
+    }
+
+    /// Indexes the file from its summary: the chunk indexes' message indexes, then the data section for
+    /// what the summary does not hold, then the chunks for definitions still missing. Says how in the
+    /// report's `indexed_by`.
+    pub(super) fn index_from_summary(&mut self, summary: Summary) -> Result<()> {
+        let mut indexed = BTreeSet::new();
+        for index in &summary.chunk_indexes {
+            match self.index_chunk(index) {
+                Ok(()) => {
+                    indexed.insert(index.chunk_start_offset);
+                }
+                Err(err) => {
+                    let reason = err.to_string();
+                    self.damage(Damage::SkippedChunk { offset: index.chunk_start_offset, reason })?;
+                    indexed.insert(index.chunk_start_offset); // Reported once; the walk must not retry it.
+                }
+            }
+        }
+        let chunks_from_index = self.chunks.len();
+        self.walk_data_section(summary.start, &indexed)?;
+        let found_more_chunks = self.chunks.len() > chunks_from_index;
+        self.find_missing_definitions()?;
+        self.report.indexed_by = if found_more_chunks || !self.scanned_chunks.is_empty() {
+            IndexedBy::SummaryAndScan
+        } else {
+            IndexedBy::Summary
+        };
+        Ok(())
+    }
+
+    /// Channels that messages name, and schemas that channels name, may be defined only inside the chunks
+    /// (the summary need not repeat them): decompress chunks not yet read, in file order, until none is
+    /// missing.
+    fn find_missing_definitions(&mut self) -> Result<()> {
+        let mut chunk = 0;
+        while missing_definitions(self) && chunk < self.chunks.len() as u32 {
+            if !self.scanned_chunks.contains(&chunk) {
+                let loc = self.chunks[chunk as usize].clone();
+                let scanned = decompress_chunk(self.bytes, &loc)
+                    .and_then(|records| self.scan_chunk_records(chunk, &records).map(|_| ()));
+                self.scanned_chunks.insert(chunk);
+                if let Err(err) = scanned {
+                    self.damage(Damage::BadChunk { offset: loc.record_offset, reason: err.to_string() })?;
+                }
+            }
+            chunk += 1;
         }
         Ok(())
     }
@@ -132,35 +142,57 @@ impl IndexBuilder<'_> {
         let bytes = self.bytes;
         let body = record_body(bytes, index.chunk_start_offset, op::CHUNK)?;
         let loc = parse_chunk(body, index.chunk_start_offset)?;
-        let chunk = self.chunks.len() as u32;
         if index.message_index_offsets.is_empty() {
+            let chunk = self.chunks.len() as u32;
             let records = decompress_chunk(bytes, &loc)?;
             let found = self.scan_chunk_records(chunk, &records)?;
-            self.add_chunk(loc, found);
+            self.add_chunk(loc, found, true);
             return Ok(());
         }
+        let chunk = self.chunks.len() as u32;
         let mut found = Vec::new();
         for (&channel_id, &offset) in &index.message_index_offsets {
-            let corrupt = |reason: String| Error::CorruptRecord { offset, reason };
             let body = record_body(bytes, offset, op::MESSAGE_INDEX)?;
-            if body.len() < 6 || u16::from_le_bytes([body[0], body[1]]) != channel_id {
-                return Err(corrupt(format!("message index does not match channel {channel_id}")));
+            if body.len() < 2 || u16::from_le_bytes([body[0], body[1]]) != channel_id {
+                return Err(Error::CorruptRecord {
+                    offset,
+                    reason: format!("message index does not match channel {channel_id}"),
+                });
             }
-            let len = u32::from_le_bytes(body[2..6].try_into().expect("4 bytes")) as usize;
-            let entries = body.get(6..6 + len).ok_or_else(|| corrupt("message index overruns".into()))?;
-            if !len.is_multiple_of(16) {
-                return Err(corrupt("message index has a partial entry".into()));
-            }
-            for entry in entries.chunks_exact(16) {
-                let log_time = u64::from_le_bytes(entry[0..8].try_into().expect("8 bytes"));
-                let offset = u64::from_le_bytes(entry[8..16].try_into().expect("8 bytes"));
-                if offset >= loc.uncompressed_size {
-                    return Err(corrupt(format!("message index entry points past the chunk ({offset})")));
-                }
-                found.push((channel_id, log_time, Location::Chunk { chunk, offset }));
-            }
+            found.extend(message_index_entries(body, offset, &loc, chunk)?);
         }
-        self.add_chunk(loc, found);
+        self.add_chunk(loc, found, false);
         Ok(())
     }
+}
+
+/// The messages a message index record lists (`body`, at file offset `offset`), inside chunk number
+/// `chunk` (`loc`). Trailing bytes after the entries are skipped (forward compatibility).
+pub(super) fn message_index_entries(
+    body: &[u8],
+    offset: u64,
+    loc: &ChunkLoc,
+    chunk: u32,
+) -> Result<Vec<FoundMessage>> {
+    let corrupt = |reason: String| Error::CorruptRecord { offset, reason };
+    if body.len() < 6 {
+        return Err(corrupt("message index shorter than its header".into()));
+    }
+    let channel_id = u16::from_le_bytes([body[0], body[1]]);
+    let len = u32::from_le_bytes(body[2..6].try_into().expect("4 bytes")) as usize;
+    let entries = body.get(6..6 + len).ok_or_else(|| corrupt("message index overruns".into()))?;
+    if !len.is_multiple_of(16) {
+        return Err(corrupt("message index has a partial entry".into()));
+    }
+    entries
+        .chunks_exact(16)
+        .map(|entry| {
+            let log_time = u64::from_le_bytes(entry[0..8].try_into().expect("8 bytes"));
+            let at = u64::from_le_bytes(entry[8..16].try_into().expect("8 bytes"));
+            if at >= loc.uncompressed_size {
+                return Err(corrupt(format!("message index entry points past the chunk ({at})")));
+            }
+            Ok((channel_id, log_time, Location::Chunk { chunk, offset: at }))
+        })
+        .collect()
 }
