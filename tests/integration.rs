@@ -5,6 +5,7 @@
 mod bad_input;
 mod calib;
 mod colours;
+mod conformance;
 mod container;
 mod export;
 mod model;

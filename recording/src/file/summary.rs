@@ -105,11 +105,15 @@ impl IndexBuilder<'_> {
                 }
             }
         }
-        let chunks_from_index = self.chunks.len();
+        let message_count = |b: &Self| b.messages.values().map(Vec::len).sum::<usize>();
+        let (chunks_from_index, messages_from_index) = (self.chunks.len(), message_count(self));
         self.walk_data_section(summary.start, &indexed)?;
-        let found_more_chunks = self.chunks.len() > chunks_from_index;
+        // Messages the walk found (outside chunks, or in chunks the summary does not index) came from
+        // reading the data section record by record, not from the summary.
+        let walk_found_more =
+            self.chunks.len() > chunks_from_index || message_count(self) > messages_from_index;
         self.find_missing_definitions()?;
-        self.report.indexed_by = if found_more_chunks || !self.scanned_chunks.is_empty() {
+        self.report.indexed_by = if walk_found_more || !self.scanned_chunks.is_empty() {
             IndexedBy::SummaryAndScan
         } else {
             IndexedBy::Summary
