@@ -18,7 +18,7 @@ use synthetic::truth_pano_from_lidar;
 
 #[derive(Debug, clap::Args)]
 pub struct CalibArgs {
-    /// The MCAP recording (never modified).
+    /// The MCAP recording or rosbag2 bag folder (never modified).
     pub file: PathBuf,
     /// Frames used, spread evenly over the recording.
     #[arg(long, default_value_t = 20)]
@@ -41,7 +41,8 @@ pub struct CalibArgs {
     /// Write a URDF joint snippet here.
     #[arg(long)]
     pub write_urdf: Option<PathBuf>,
-    /// Write a copy of the recording with the corrected /tf_static here.
+    /// Write a copy of the recording with the corrected /tf_static here (one MCAP file, also from a bag
+    /// folder; refused when the input is damaged, e.g. a bag with a missing part).
     #[arg(long)]
     pub write_mcap: Option<PathBuf>,
     /// Fixed frame of the robot's motion in /tf, used to de-skew scans.

@@ -15,7 +15,7 @@ use crate::train::LogitAdjust;
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Recordings with /humanoidpano/bev/gt.
+    /// Recordings (MCAP files or rosbag2 bag folders) with /humanoidpano/bev/gt.
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// Weights written by `hpano train`.

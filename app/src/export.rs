@@ -12,7 +12,7 @@ use rerun_export::{ExportJob, ExportOptions, ExportSummary};
 
 #[derive(Debug, clap::Args)]
 pub struct ExportArgs {
-    /// The MCAP recording to export (never modified).
+    /// The MCAP recording or rosbag2 bag folder to export (never modified).
     pub file: PathBuf,
     /// Output `.rrd` file (written to a temp file and renamed when complete).
     #[arg(long, value_name = "OUT.rrd")]

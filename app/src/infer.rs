@@ -13,12 +13,14 @@ use crate::train::LogitAdjust;
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
-    /// Input recording (never modified).
+    /// Input MCAP recording or rosbag2 bag folder (never modified; refused when damaged, e.g. a bag with a
+    /// missing part).
     pub input: PathBuf,
     /// Weights written by `hpano train`.
     #[arg(long)]
     pub weights: PathBuf,
-    /// Output recording: a copy of the input plus the prediction topics (older ones are replaced).
+    /// Output recording (one MCAP file): a copy of the input plus the prediction topics (older ones are
+    /// replaced).
     #[arg(long)]
     pub out: PathBuf,
     /// Trace the query cells (measured and, with ground queries, the others) whose row and column are

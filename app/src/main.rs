@@ -4,6 +4,8 @@
 
 #[cfg(not(target_arch = "wasm32"))]
 mod alloc;
+#[cfg(all(test, not(target_arch = "wasm32")))]
+mod bag_tests;
 #[cfg(not(target_arch = "wasm32"))]
 mod calib;
 #[cfg(not(target_arch = "wasm32"))]

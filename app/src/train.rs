@@ -15,7 +15,8 @@ use crate::progress;
 
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// Training recordings (hpano synth output or real logs with /humanoidpano/bev/gt).
+    /// Training recordings or rosbag2 bag folders (hpano synth output or real logs with
+    /// /humanoidpano/bev/gt).
     #[arg(long, num_args = 1.., required = true)]
     pub data: Vec<PathBuf>,
     /// Model preset (tiny, mit_b0, mit_b2) or a JSON ModelConfig file.

@@ -26,7 +26,8 @@ mod desktop {
 
     #[derive(Debug, clap::Args)]
     pub struct ViewArgs {
-        /// The MCAP recording to show (default: the bundled sample walk, sample_logs/walk_clean.mcap).
+        /// The MCAP recording or rosbag2 bag folder to show (default: the bundled sample walk,
+        /// sample_logs/walk_clean.mcap).
         pub file: Option<PathBuf>,
         /// Frame to show first.
         #[arg(long, default_value_t = 0)]

@@ -178,8 +178,10 @@ pub(super) fn open_bag(dir: &Path, options: OpenOptions) -> Result<Recording> {
         });
         indexes.extend(index);
     }
-    if options.strict && bag.parts.iter().any(|p| p.status == PartStatus::Missing) {
-        return Err(bad(bag.damage().iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")));
+    if options.strict
+        && let Some(missing) = bag.parts.iter().find(|p| p.status == PartStatus::Missing)
+    {
+        return Err(bad(format!("{}, listed in metadata.yaml, is missing", missing.file)));
     }
     if indexes.is_empty() {
         let damage: Vec<String> = bag.damage().iter().map(ToString::to_string).collect();

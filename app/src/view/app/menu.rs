@@ -98,7 +98,7 @@ impl ViewerApp {
         let mut keep = true;
         let mut open = None;
         egui::Window::new("Open recording").collapsible(false).show(ctx, |ui| {
-            ui.label("path of an MCAP file (or drop one on the window)");
+            ui.label("path of an MCAP file or a rosbag2 bag folder (or drop a file on the window)");
             let edit = ui.text_edit_singleline(&mut text);
             let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
             ui.horizontal(|ui| {

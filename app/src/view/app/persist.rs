@@ -55,9 +55,9 @@ impl Persisted {
 }
 
 impl ViewerApp {
-    /// Files only: bytes from a browser page cannot be opened again by name.
+    /// Files and bag folders only: bytes from a browser page cannot be opened again by name.
     pub(super) fn remember_recent(&mut self, path: &Path) {
-        if !path.is_file() {
+        if !path.exists() {
             return;
         }
         let path = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_owned());
