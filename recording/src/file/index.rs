@@ -21,6 +21,10 @@ pub(super) type FoundMessage = (u16, u64, Location);
 pub(super) struct IndexBuilder<'b> {
     pub(super) path: PathBuf,
     pub(super) bytes: &'b [u8],
+    /// The same bytes, to release what a pass has read ([`Bytes::release`](super::Bytes)).
+    pub(super) file: &'b super::Bytes,
+    /// Everything before this offset has been released.
+    pub(super) released: u64,
     /// Which file of the recording this is (0 for a single file).
     pub(super) part: u16,
     pub(super) options: OpenOptions,
@@ -64,6 +68,15 @@ impl IndexBuilder<'_> {
         }
         self.report.damage.push(damage);
         Ok(())
+    }
+
+    /// Releases what a front-to-back pass has read before `offset`, in steps of 64 MiB.
+    pub(super) fn release_before(&mut self, offset: u64) {
+        const STEP: u64 = 64 << 20;
+        if offset >= self.released + STEP {
+            self.file.release(self.released, offset);
+            self.released = offset;
+        }
     }
 
     pub(super) fn add_schema(&mut self, header: records::SchemaHeader, data: &[u8]) {

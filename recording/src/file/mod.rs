@@ -41,6 +41,30 @@ enum Bytes {
     Owned(Vec<u8>),
 }
 
+impl Bytes {
+    /// Tells the kernel that the mapped pages of `start..end` are not needed any more, so that reading a
+    /// large file through once (a linear scan, a chunk decompressed into the cache) does not keep it all
+    /// resident: memory stays bounded by what is in use, not by the file size. The pages stay in the page
+    /// cache; a later read of the range faults them in again with the same bytes (the map is private and
+    /// read-only). A no-op for owned buffers and where `madvise` is missing.
+    fn release(&self, start: u64, end: u64) {
+        #[cfg(unix)]
+        if let Bytes::Mapped(map) = self {
+            let (Ok(start), Ok(end)) = (usize::try_from(start), usize::try_from(end)) else { return };
+            let end = end.min(map.len());
+            if end > start {
+                // SAFETY: DONTNEED on a private, read-only file mapping drops clean pages only; the next
+                // access reads the same file bytes back, so borrowed slices keep their contents.
+                let _ = unsafe {
+                    map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, start, end - start)
+                };
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = (start, end);
+    }
+}
+
 impl std::ops::Deref for Bytes {
     type Target = [u8];
 
@@ -375,7 +399,9 @@ impl Recording {
             .chunks
             .get(chunk as usize)
             .ok_or_else(|| Error::CorruptRecord { offset: 0, reason: format!("no chunk {chunk}") })?;
-        let records = match decompress_chunk(&file.bytes, loc) {
+        let decompressed = decompress_chunk(&file.bytes, loc);
+        file.bytes.release(loc.data_start, loc.data_start + loc.data_len);
+        let records = match decompressed {
             Ok(records) => Arc::new(records),
             Err(err) => {
                 self.note_bad_chunk(part, loc.record_offset, &err);
@@ -428,6 +454,8 @@ fn index_part(path: Option<PathBuf>, bytes: Bytes, options: OpenOptions, part: u
     let mut builder = IndexBuilder {
         path: path.clone().unwrap_or_else(|| PathBuf::from("<memory>")),
         bytes: &bytes,
+        file: &bytes,
+        released: 0,
         part,
         options,
         schemas: BTreeMap::new(),

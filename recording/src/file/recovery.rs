@@ -67,6 +67,7 @@ impl IndexBuilder<'_> {
                 return Ok(());
             }
             offset = next;
+            self.release_before(offset);
             if opcode == op::FOOTER {
                 break;
             }
@@ -134,6 +135,7 @@ impl IndexBuilder<'_> {
                 break;
             }
             offset = next;
+            self.release_before(offset);
         }
         if let Some(chunk) = pending.take() {
             self.finish_chunk(chunk)?;
