@@ -22,7 +22,9 @@ pub use info::{
 };
 /// The 8 magic bytes at both ends of an MCAP file (the `mcap` crate's).
 pub use mcap::MAGIC;
-use mcap::records::{self as mcap_records, op};
+/// The MCAP record opcodes (the `mcap` crate's).
+pub use mcap::records::op;
+use mcap::records::{self as mcap_records};
 
 use self::{
     compression::decompress_chunk,
