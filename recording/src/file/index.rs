@@ -79,6 +79,13 @@ impl IndexBuilder<'_> {
         }
     }
 
+    /// Ends a front-to-back pass that read up to `offset`: releases the rest, and the next pass starts
+    /// releasing from the beginning of the data section.
+    pub(super) fn end_pass(&mut self, offset: u64) {
+        self.file.release(self.released, offset);
+        self.released = mcap::MAGIC.len() as u64;
+    }
+
     pub(super) fn add_schema(&mut self, header: records::SchemaHeader, data: &[u8]) {
         let schema =
             SchemaInfo { id: header.id, name: header.name, encoding: header.encoding, data: data.into() };

@@ -72,6 +72,7 @@ impl IndexBuilder<'_> {
                 break;
             }
         }
+        self.end_pass(offset);
         if !clean_end {
             self.report_truncation(offset)?;
         }

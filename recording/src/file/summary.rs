@@ -94,6 +94,9 @@ impl IndexBuilder<'_> {
     pub(super) fn index_from_summary(&mut self, summary: Summary) -> Result<()> {
         let mut indexed = BTreeSet::new();
         for index in &summary.chunk_indexes {
+            // Chunk headers and message indexes are a few bytes each, but a fault on a file held in the page
+            // cache maps a whole large folio: release as the offsets advance (chunk indexes are in file order).
+            self.release_before(index.chunk_start_offset);
             match self.index_chunk(index) {
                 Ok(()) => {
                     indexed.insert(index.chunk_start_offset);
@@ -105,6 +108,7 @@ impl IndexBuilder<'_> {
                 }
             }
         }
+        self.end_pass(summary.start);
         let message_count = |b: &Self| b.messages.values().map(Vec::len).sum::<usize>();
         let (chunks_from_index, messages_from_index) = (self.chunks.len(), message_count(self));
         self.walk_data_section(summary.start, &indexed)?;
@@ -112,6 +116,7 @@ impl IndexBuilder<'_> {
         // reading the data section record by record, not from the summary.
         let walk_found_more =
             self.chunks.len() > chunks_from_index || message_count(self) > messages_from_index;
+        self.end_pass(summary.start);
         self.find_missing_definitions()?;
         self.report.indexed_by = if walk_found_more || !self.scanned_chunks.is_empty() {
             IndexedBy::SummaryAndScan
