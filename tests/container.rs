@@ -457,3 +457,27 @@ fn a_split_bag_folder_is_one_timeline_and_a_missing_part_is_reported() {
     std::fs::create_dir(&empty).unwrap();
     assert!(matches!(Recording::open(&empty), Err(Error::BadBag { .. })));
 }
+
+/// With statistics that vouch for the chunk, metadata and attachment indexes, opening does not read the
+/// data section at all (on a cold 10 GB file that walk takes seconds): damage only the walk would meet, a
+/// Data End record whose length runs past the file, goes unseen there, and a linear scan still finds it.
+#[test]
+fn a_complete_summary_is_trusted_without_walking_the_data_section() {
+    let mut bytes = write_mcap(chunked(Some(Compression::Zstd)), 300);
+    let footer = bytes.len() - 8 - 29;
+    let summary_start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap()) as usize;
+    let data_end = summary_start - 13;
+    assert_eq!(bytes[data_end], 0x0f, "a Data End record before the summary");
+    bytes[data_end + 1..data_end + 9].copy_from_slice(&u64::MAX.to_le_bytes());
+
+    let indexed = Recording::from_bytes(bytes.clone(), OpenOptions::default()).unwrap();
+    assert_eq!(indexed.report().indexed_by, IndexedBy::Summary);
+    assert!(indexed.report().damage.is_empty(), "{:?}", indexed.report().damage);
+    assert_eq!(payloads(&indexed).len(), 300);
+    assert_eq!(indexed.metadata_named("hpano.test").unwrap()["k"], "v");
+    assert_eq!(indexed.report().profile, "ros2");
+
+    let linear =
+        Recording::from_bytes(bytes, OpenOptions { force_linear_scan: true, strict: false }).unwrap();
+    assert!(!linear.report().damage.is_empty());
+}

@@ -15,7 +15,9 @@ use super::{
     compression::decompress_chunk,
     index::{FoundMessage, IndexBuilder, missing_definitions},
     info::{Damage, IndexedBy, Location},
-    records::{ChunkLoc, RECORD_PREFIX, parse_checked, parse_chunk, read_record, record_body},
+    records::{
+        ChunkLoc, RECORD_PREFIX, parse_attachment, parse_checked, parse_chunk, read_record, record_body,
+    },
 };
 use crate::{Error, Result};
 
@@ -25,6 +27,9 @@ pub(super) struct Summary {
     pub(super) start: u64,
     pub(super) chunk_indexes: Vec<records::ChunkIndex>,
     pub(super) statistics: Option<records::Statistics>,
+    /// File offsets of the metadata and attachment records, from the metadata and attachment indexes.
+    pub(super) metadata_offsets: Vec<u64>,
+    pub(super) attachment_offsets: Vec<u64>,
 }
 
 impl IndexBuilder<'_> {
@@ -54,7 +59,13 @@ impl IndexBuilder<'_> {
             self.damage(Damage::BadSummary { reason: format!("summary offset {start} out of range") })?;
             return Ok(None);
         }
-        let mut summary = Summary { start, chunk_indexes: Vec::new(), statistics: None };
+        let mut summary = Summary {
+            start,
+            chunk_indexes: Vec::new(),
+            statistics: None,
+            metadata_offsets: Vec::new(),
+            attachment_offsets: Vec::new(),
+        };
         let (mut schemas, mut channels) = (Vec::new(), Vec::new());
         let mut offset = start;
         while offset < footer_at {
@@ -62,8 +73,20 @@ impl IndexBuilder<'_> {
                 self.damage(Damage::BadSummary { reason: format!("summary record at {offset} overruns") })?;
                 return Ok(None);
             };
-            // Metadata and attachment indexes and summary offsets are not needed: the data section's walk
-            // finds metadata and attachments itself.
+            // Both indexes start with the record's offset (u64); the rest is not needed.
+            if matches!(opcode, op::METADATA_INDEX | op::ATTACHMENT_INDEX) {
+                let Some(at) = body.get(..8) else {
+                    self.damage(Damage::BadSummary {
+                        reason: format!("index record at {offset} too short"),
+                    })?;
+                    return Ok(None);
+                };
+                let at = u64::from_le_bytes(at.try_into().expect("8 bytes"));
+                match opcode {
+                    op::METADATA_INDEX => summary.metadata_offsets.push(at),
+                    _ => summary.attachment_offsets.push(at),
+                }
+            }
             if matches!(opcode, op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::STATISTICS) {
                 match parse_checked(opcode, body, offset) {
                     Ok(Record::Schema { header, data }) => schemas.push((header, data.into_owned())),
@@ -111,6 +134,22 @@ impl IndexBuilder<'_> {
         self.end_pass(summary.start);
         let message_count = |b: &Self| b.messages.values().map(Vec::len).sum::<usize>();
         let (chunks_from_index, messages_from_index) = (self.chunks.len(), message_count(self));
+        if self.summary_is_complete(&summary, messages_from_index) {
+            // Nothing outside the indexed chunks but the header, metadata and attachments, which the
+            // indexes locate: no need to read the data section (seconds on a cold 10 GB file).
+            if self.read_indexed_records(&summary).is_ok() {
+                self.find_missing_definitions()?;
+                self.report.indexed_by = if self.scanned_chunks.is_empty() {
+                    IndexedBy::Summary
+                } else {
+                    IndexedBy::SummaryAndScan
+                };
+                return Ok(());
+            }
+            // An index that points at the wrong record: forget what it gave and read the data section.
+            self.metadata.clear();
+            self.attachments.clear();
+        }
         self.walk_data_section(summary.start, &indexed)?;
         // Messages the walk found (outside chunks, or in chunks the summary does not index) came from
         // reading the data section record by record, not from the summary.
@@ -123,6 +162,42 @@ impl IndexBuilder<'_> {
         } else {
             IndexedBy::Summary
         };
+        Ok(())
+    }
+
+    /// Whether the statistics vouch that the chunk indexes hold every chunk and message, and the metadata
+    /// and attachment indexes every metadata and attachment record.
+    fn summary_is_complete(&self, summary: &Summary, indexed_messages: usize) -> bool {
+        let Some(stats) = &summary.statistics else { return false };
+        stats.chunk_count as usize == summary.chunk_indexes.len()
+            && stats.message_count == indexed_messages as u64
+            && stats.metadata_count as usize == summary.metadata_offsets.len()
+            && stats.attachment_count as usize == summary.attachment_offsets.len()
+            && summary
+                .chunk_indexes
+                .iter()
+                .all(|index| self.chunks.iter().any(|c| c.record_offset == index.chunk_start_offset))
+    }
+
+    /// The header (right after the magic) and the records the metadata and attachment indexes locate.
+    fn read_indexed_records(&mut self, summary: &Summary) -> Result<()> {
+        let bytes = self.bytes;
+        let at = MAGIC.len() as u64;
+        if let Record::Header(header) = parse_checked(op::HEADER, record_body(bytes, at, op::HEADER)?, at)? {
+            self.report.profile = header.profile;
+            self.report.library = header.library;
+        }
+        for &offset in &summary.metadata_offsets {
+            let body = record_body(bytes, offset, op::METADATA)?;
+            if let Record::Metadata(metadata) = parse_checked(op::METADATA, body, offset)? {
+                self.metadata.push(metadata);
+            }
+        }
+        for &offset in &summary.attachment_offsets {
+            let (mut attachment, _) = parse_attachment(record_body(bytes, offset, op::ATTACHMENT)?, offset)?;
+            attachment.part = self.part;
+            self.attachments.push(attachment);
+        }
         Ok(())
     }
 
