@@ -44,6 +44,22 @@ enum Bytes {
 }
 
 impl Bytes {
+    /// Asks the kernel to start reading `start..end` of a mapped file now (`madvise(WILLNEED)`), so that
+    /// many small reads scattered over a cold file (the message indexes after every chunk) are fetched
+    /// in parallel rather than one page fault at a time. A no-op for owned buffers.
+    fn prefetch(&self, start: u64, end: u64) {
+        #[cfg(unix)]
+        if let Bytes::Mapped(map) = self {
+            let (Ok(start), Ok(end)) = (usize::try_from(start), usize::try_from(end)) else { return };
+            let end = end.min(map.len());
+            if end > start {
+                let _ = map.advise_range(memmap2::Advice::WillNeed, start, end - start);
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = (start, end);
+    }
+
     /// Tells the kernel that the mapped pages of `start..end` are not needed any more, so that reading a
     /// large file through once (a linear scan, a chunk decompressed into the cache) does not keep it all
     /// resident: memory stays bounded by what is in use, not by the file size. The pages stay in the page

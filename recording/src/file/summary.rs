@@ -117,6 +117,15 @@ impl IndexBuilder<'_> {
     pub(super) fn index_from_summary(&mut self, summary: Summary) -> Result<()> {
         let mut indexed = BTreeSet::new();
         for index in &summary.chunk_indexes {
+            let header_end = index.chunk_start_offset.saturating_add(256);
+            self.file.prefetch(
+                index.chunk_start_offset,
+                header_end.min(index.chunk_start_offset + index.chunk_length),
+            );
+            let indexes_at = index.chunk_start_offset.saturating_add(index.chunk_length);
+            self.file.prefetch(indexes_at, indexes_at.saturating_add(index.message_index_length));
+        }
+        for index in &summary.chunk_indexes {
             // Chunk headers and message indexes are a few bytes each, but a fault on a file held in the page
             // cache maps a whole large folio: release as the offsets advance (chunk indexes are in file order).
             self.release_before(index.chunk_start_offset);
