@@ -9,6 +9,7 @@ mod conformance;
 mod container;
 mod export;
 mod model;
+mod review_runs;
 mod roundtrip;
 mod synth;
 mod viewer;

@@ -19,6 +19,8 @@ mod info;
 #[cfg(not(target_arch = "wasm32"))]
 mod progress;
 #[cfg(not(target_arch = "wasm32"))]
+mod review;
+#[cfg(not(target_arch = "wasm32"))]
 mod serve;
 #[cfg(not(target_arch = "wasm32"))]
 mod synth;
@@ -62,6 +64,8 @@ enum Command {
     Export(export::ExportArgs),
     /// Refine the camera-LiDAR extrinsic automatically (headless) and export it.
     Calib(calib::CalibArgs),
+    /// Review many recordings (files, bag folders, folders): Parquet tables and an HTML report.
+    Review(review::ReviewArgs),
     /// Open the viewer window on a recording (default: the bundled sample walk).
     View(view::ViewArgs),
     /// Serve the browser build of the viewer (made by scripts/web) on localhost.
@@ -81,6 +85,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Export(args) => export::run(args),
         Command::Calib(args) => calib::run(args),
+        Command::Review(args) => review::run(args),
         Command::View(args) => view::run(args),
         Command::Serve(args) => serve::run(args),
     };

@@ -94,7 +94,7 @@ pub fn infer_recording(
 /// The prediction as a recorded BEV map: the grid lies in `bev`, its pose given in the camera's frame (the
 /// tilt it was levelled by); heights of the measured cells only (a ground query's P is the assumed floor,
 /// not a measurement).
-fn prediction_map(
+pub fn prediction_map(
     frame: &Frame,
     cfg: &ModelConfig,
     gravity: &Gravity,

@@ -56,11 +56,27 @@ pub fn track_drift(
     options: CostOptions,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Vec<FrameScore>> {
-    let mut out = Vec::with_capacity(frames.len());
-    let mut previous = *pano_from_lidar;
-    for (k, frame) in frames.iter().enumerate() {
-        let one = std::slice::from_ref(frame);
-        let cost = AlignmentCost::new(one, &previous, max_width, options)?;
+    let windows: Vec<&[CalibFrame]> = frames.iter().map(std::slice::from_ref).collect();
+    track_windows(&windows, pano_from_lidar, pano_from_lidar, max_width, options, progress)
+}
+
+/// [`track_drift`] over windows of frames: each step aligns the frames of one window together (a frame and
+/// its neighbours, whose drift is the same within a few tenths of a second: more points, less noise),
+/// starting from `start` and then from the previous window's best. Rotations are reported relative to
+/// `pano_from_lidar`; a score's stamp is its window's middle frame's.
+pub fn track_windows(
+    windows: &[&[CalibFrame]],
+    pano_from_lidar: &Isometry3,
+    start: &Isometry3,
+    max_width: u32,
+    options: CostOptions,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<Vec<FrameScore>> {
+    let mut out = Vec::with_capacity(windows.len());
+    let mut previous = *start;
+    for (k, window) in windows.iter().enumerate() {
+        let Some(middle) = window.get(window.len() / 2) else { continue };
+        let cost = AlignmentCost::new(window, &previous, max_width, options)?;
         let step = 1.5 * std::f64::consts::TAU / cost.equirect().width as f64;
         let base = previous;
         let nm = NelderMeadOptions {
@@ -80,7 +96,7 @@ pub fn track_drift(
         let offset = super::delta_between(pano_from_lidar, &best);
         let v = [offset[0].to_degrees(), offset[1].to_degrees(), offset[2].to_degrees()];
         out.push(FrameScore {
-            stamp_ns: frame.stamp_ns,
+            stamp_ns: middle.stamp_ns,
             nid: terms.nid,
             edge: terms.edge,
             points: cost.point_count(),
@@ -88,7 +104,7 @@ pub fn track_drift(
             rotation_vector_deg: Some(v),
         });
         previous = best;
-        if !progress(k + 1, frames.len()) {
+        if !progress(k + 1, windows.len()) {
             break;
         }
     }
