@@ -256,3 +256,46 @@ fn strip_timing(reviews: &[RunReview]) -> Vec<Cow<'_, RunReview>> {
         })
         .collect()
 }
+
+/// With `--weights`, the review runs the model on every frame with ground truth and scores it as the viewer
+/// compares maps; `hpano eval`'s own scoring of the same frames agrees within a point.
+#[test]
+fn review_runs_the_model_given_weights() -> Result<()> {
+    use humanoidpano::model::weights::Weights;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("walk.mcap");
+    let world = World::new(SynthConfig { seed: 3, duration_s: 0.6, ..Default::default() })?;
+    record(&world, &path, &RecordOptions { pano_width: 512, ..Default::default() }, &mut |_| {})?;
+    let weights = Weights::load(&hpano_tests::repo_root().join("sample_logs/tiny.safetensors"))?;
+    let model = weights.model()?;
+    let run = review::measure::ModelRun {
+        model: &model,
+        cfg: &weights.config,
+        adjustment: None,
+        id: "tiny".into(),
+    };
+    let options = ReviewOptions { refine: false, calib_frames: 2, ..ReviewOptions::default() };
+    let review = review::measure::review_run(&path, &options, Some(&run), &mut |_| {}, &|| false)
+        .context("not cancelled")?;
+    assert_eq!(review.run.model.as_deref(), Some("weights"));
+    let scored = review.frames.iter().filter(|f| f.accuracy.is_some()).count();
+    assert_eq!(scored, review.frames.len(), "every frame has ground truth");
+    let accuracy = review.run.accuracy.context("a run accuracy")?;
+    let evaluation = pipeline::eval::evaluate(
+        std::slice::from_ref(&path),
+        &weights.config,
+        Some(&model),
+        &pipeline::eval::EvalOptions { frame_stride: 1, ..Default::default() },
+        &mut |_| {},
+    )?;
+    assert!(
+        (accuracy - evaluation.metrics.acc).abs() < 0.01,
+        "review {accuracy} vs eval {}",
+        evaluation.metrics.acc
+    );
+    // Without weights the same file has no predictions to score.
+    let plain = review::measure::review_run(&path, &options, None, &mut |_| {}, &|| false)
+        .context("not cancelled")?;
+    assert!(plain.run.model.is_none() && plain.run.accuracy.is_none());
+    Ok(())
+}

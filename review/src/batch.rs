@@ -12,9 +12,10 @@ use crate::run::{RunReview, SCHEMA_VERSION};
 use crate::{Error, Result, tables};
 
 /// The chunk cache a recording may fill (`recording::file`'s 256 MiB) and what a run's decoded frames,
-/// calibration frames and thumbnails need besides (measured on the sample walks: docs/review.md).
+/// calibration frames (1024 wide: 2 MiB each) and thumbnails need besides: a run peaked at 300 to 450 MB
+/// (VmHWM, the process alone, glibc keeping freed memory) on 1024-wide walks (docs/review.md).
 const CHUNK_CACHE_BYTES: u64 = 256 << 20;
-const RUN_BASE_BYTES: u64 = 160 << 20;
+const RUN_BASE_BYTES: u64 = 512 << 20;
 
 /// The memory a run is admitted with: its chunk cache (at most the file) and the base.
 pub fn run_estimate_bytes(run_bytes: u64) -> u64 {

@@ -339,32 +339,48 @@ fn calibration(
         frame.grey = frame.grey.at_most(width);
         Some(frame)
     };
-    // (frame index, the frame, its window in time order with the frame itself)
-    let mut loaded: Vec<(usize, CalibFrame, Vec<CalibFrame>)> = Vec::with_capacity(picked.len());
+    // Each scored frame's window: the frames with a scan within `drift_window` of it. Every frame is
+    // loaded once, whatever the windows it is in.
     let reach = options.drift_window;
-    for (k, &i) in picked.iter().enumerate() {
+    let last = review.frames.len().saturating_sub(1);
+    let has_scan = |j: usize| review.frames[j].points.is_some_and(|p| p > 0);
+    let windows: Vec<Vec<usize>> = picked
+        .iter()
+        .map(|&i| (i.saturating_sub(reach)..=(i + reach).min(last)).filter(|&j| has_scan(j)).collect())
+        .collect();
+    let mut wanted: Vec<usize> = windows.iter().flatten().copied().collect();
+    wanted.sort_unstable();
+    wanted.dedup();
+    let mut cache: std::collections::BTreeMap<usize, CalibFrame> = Default::default();
+    for (k, &j) in wanted.iter().enumerate() {
         if cancelled() {
             return None;
         }
-        progress(Progress { stage: Stage::Calibration, done: k, total: picked.len() * 2 });
-        let Some(centre) = load(i) else { continue };
-        let lo = i.saturating_sub(reach);
-        let hi = (i + reach).min(review.frames.len().saturating_sub(1));
-        let window: Vec<CalibFrame> =
-            (lo..=hi).filter_map(|j| if j == i { Some(centre.clone()) } else { load(j) }).collect();
-        loaded.push((i, centre, window));
+        progress(Progress { stage: Stage::Calibration, done: k, total: wanted.len() + picked.len() });
+        if let Some(frame) = load(j) {
+            cache.insert(j, frame);
+        }
     }
-    if loaded.is_empty() {
+    // The scored frames that loaded, with their windows.
+    let (picked, windows): (Vec<usize>, Vec<Vec<usize>>) =
+        picked.into_iter().zip(windows).filter(|(i, _)| cache.contains_key(i)).unzip();
+    if picked.is_empty() {
         return Some(());
     }
-    let centres: Vec<CalibFrame> = loaded.iter().map(|(_, f, _)| f.clone()).collect();
+    let centres: Vec<CalibFrame> = picked.iter().map(|i| cache[i].clone()).collect();
     let cost = CostOptions::default();
-    if let Ok(scores) = frame_scores(&centres, recorded, width, cost) {
-        for ((i, _, _), score) in loaded.iter().zip(&scores) {
-            review.frames[*i].nid = score.nid.is_finite().then_some(score.nid);
+    // One frame at a time: the cost's prepared images of all of them at once would double the run's peak.
+    let mut nids = Vec::with_capacity(centres.len());
+    for (i, centre) in picked.iter().zip(&centres) {
+        let score = frame_scores(std::slice::from_ref(centre), recorded, width, cost)
+            .ok()
+            .and_then(|s| s.first().copied());
+        if let Some(nid) = score.map(|s| s.nid).filter(|n| n.is_finite()) {
+            review.frames[*i].nid = Some(nid);
+            nids.push(nid);
         }
-        review.run.nid_median = median(scores.iter().map(|s| s.nid).filter(|v| v.is_finite()).collect());
     }
+    review.run.nid_median = median(nids);
     let refined = if options.refine && centres.len() >= 2 {
         quick_refinement(
             &centres,
@@ -378,11 +394,19 @@ fn calibration(
     } else {
         None
     };
-    let windows: Vec<&[CalibFrame]> = loaded.iter().map(|(_, _, w)| w.as_slice()).collect();
-    let total = picked.len() * 2;
     let start = refined.unwrap_or(*recorded);
-    let tracked = track_windows(&windows, recorded, &start, width, cost, &mut |d, _| {
-        progress(Progress { stage: Stage::Calibration, done: picked.len() + d, total });
+    let done = wanted.len();
+    let total = wanted.len() + picked.len();
+    // Windows are in time order: a frame before the next window's first is not needed again.
+    let mut window = |k: usize| {
+        let frames: Vec<CalibFrame> = windows[k].iter().filter_map(|j| cache.get(j).cloned()).collect();
+        if let Some(&next_first) = windows.get(k + 1).and_then(|w| w.first()) {
+            cache.retain(|&j, _| j >= next_first);
+        }
+        frames
+    };
+    let tracked = track_windows(picked.len(), &mut window, recorded, &start, width, cost, &mut |d, _| {
+        progress(Progress { stage: Stage::Calibration, done: done + d, total });
         !cancelled()
     })
     .ok();
@@ -390,11 +414,8 @@ fn calibration(
         return None;
     }
     if let Some(tracked) = tracked {
-        let vectors: Vec<(usize, [f64; 3])> = loaded
-            .iter()
-            .zip(&tracked)
-            .filter_map(|((i, _, _), s)| Some((*i, s.rotation_vector_deg?)))
-            .collect();
+        let vectors: Vec<(usize, [f64; 3])> =
+            picked.iter().zip(&tracked).filter_map(|(i, s)| Some((*i, s.rotation_vector_deg?))).collect();
         let centre = [0, 1, 2].map(|a| median(vectors.iter().map(|(_, v)| v[a]).collect()).unwrap_or(0.0));
         for &(i, v) in &vectors {
             review.frames[i].extrinsic_offset_deg = Some(norm(v));
@@ -425,10 +446,11 @@ fn quick_refinement(
     let chosen: Vec<&CalibFrame> =
         evenly_spaced(frames.len(), count.max(2)).into_iter().map(|k| &frames[k]).collect();
     let options = RefineOptions {
-        coarsest_width: 128,
+        coarsest_width: (width / 4).max(64),
         max_width: width,
-        evaluations_per_level: 250,
+        evaluations_per_level: 200,
         restarts: 1,
+        cost: CostOptions { max_points_per_frame: 5_000, ..CostOptions::default() },
         ..RefineOptions::default()
     };
     let run_one = |frames: Vec<CalibFrame>| refine(&frames, recorded, &options, &mut |_| !cancelled()).ok();

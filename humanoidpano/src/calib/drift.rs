@@ -56,27 +56,30 @@ pub fn track_drift(
     options: CostOptions,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Vec<FrameScore>> {
-    let windows: Vec<&[CalibFrame]> = frames.iter().map(std::slice::from_ref).collect();
-    track_windows(&windows, pano_from_lidar, pano_from_lidar, max_width, options, progress)
+    let mut window = |k: usize| vec![frames[k].clone()];
+    track_windows(frames.len(), &mut window, pano_from_lidar, pano_from_lidar, max_width, options, progress)
 }
 
-/// [`track_drift`] over windows of frames: each step aligns the frames of one window together (a frame and
-/// its neighbours, whose drift is the same within a few tenths of a second: more points, less noise),
-/// starting from `start` and then from the previous window's best. Rotations are reported relative to
-/// `pano_from_lidar`; a score's stamp is its window's middle frame's.
+/// [`track_drift`] over `count` windows of frames, `window(k)` giving the frames of the k-th (made one at a
+/// time, so overlapping windows share their frames' memory until then): each step aligns the frames of one
+/// window together (a frame and its neighbours, whose drift is the same within a few tenths of a second:
+/// more points, less noise), starting from `start` and then from the previous window's best. Rotations are
+/// reported relative to `pano_from_lidar`; a score's stamp is its window's middle frame's.
 pub fn track_windows(
-    windows: &[&[CalibFrame]],
+    count: usize,
+    window: &mut dyn FnMut(usize) -> Vec<CalibFrame>,
     pano_from_lidar: &Isometry3,
     start: &Isometry3,
     max_width: u32,
     options: CostOptions,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Vec<FrameScore>> {
-    let mut out = Vec::with_capacity(windows.len());
+    let mut out = Vec::with_capacity(count);
     let mut previous = *start;
-    for (k, window) in windows.iter().enumerate() {
-        let Some(middle) = window.get(window.len() / 2) else { continue };
-        let cost = AlignmentCost::new(window, &previous, max_width, options)?;
+    for k in 0..count {
+        let frames = window(k);
+        let Some(middle) = frames.get(frames.len() / 2) else { continue };
+        let cost = AlignmentCost::new(&frames, &previous, max_width, options)?;
         let step = 1.5 * std::f64::consts::TAU / cost.equirect().width as f64;
         let base = previous;
         let nm = NelderMeadOptions {
@@ -104,7 +107,7 @@ pub fn track_windows(
             rotation_vector_deg: Some(v),
         });
         previous = best;
-        if !progress(k + 1, windows.len()) {
+        if !progress(k + 1, count) {
             break;
         }
     }
