@@ -299,3 +299,21 @@ fn review_runs_the_model_given_weights() -> Result<()> {
     assert!(plain.run.model.is_none() && plain.run.accuracy.is_none());
     Ok(())
 }
+
+/// A scan stamped later than its panorama beyond `--max-offset-ms`: the livox_insta360 fixture's scans come
+/// 12.5 ms after their panoramas (written by `tests/common.rs` with its own writer).
+#[test]
+fn a_camera_lidar_offset_is_flagged_at_every_frame() -> Result<()> {
+    let path = hpano_tests::fixture("livox_insta360.mcap");
+    let mut options = ReviewOptions { refine: false, calib_frames: 3, ..ReviewOptions::default() };
+    let review = review::measure::review_run(&path, &options, None, &mut |_| {}, &|| false).context("ran")?;
+    let delay_ms = hpano_tests::livox_insta360::LIDAR_DELAY_NS as f64 * 1e-6;
+    assert!(!review.run.flags.contains(&Flag::ClockOffset), "12.5 ms is within the default 20 ms");
+    assert!(review.frames.iter().all(|f| f.offset_ms.is_some_and(|o| (o - delay_ms).abs() < 1e-9)));
+    options.thresholds.max_offset_ms = 10.0;
+    let review = review::measure::review_run(&path, &options, None, &mut |_| {}, &|| false).context("ran")?;
+    assert!(review.run.flags.contains(&Flag::ClockOffset), "{:?}", review.run.flags);
+    assert_eq!(flagged_frames(&review, Flag::ClockOffset), [0, 1, 2]);
+    assert_eq!(review.run.offset_ms_median, Some(delay_ms));
+    Ok(())
+}

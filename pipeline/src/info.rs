@@ -229,7 +229,8 @@ pub fn report(recording: &Recording, path: &Path) -> InfoReport {
                         .and_then(|raw| frames::decode(&raw).ok().and_then(|d| frames::header_stamp_ns(&d))),
                 );
             if let Some((pano_ns, lidar_ns)) = stamps {
-                offsets.push((lidar_ns as f64 - pano_ns as f64) * 1e-6);
+                // The difference in integers: two ns stamps near 1.7e18 as f64 lose tens of ns each.
+                offsets.push((lidar_ns as i64 - pano_ns as i64) as f64 * 1e-6);
             }
         }
     }

@@ -104,19 +104,28 @@ pub fn review_all(
                         &mut |progress| events(Event::Progress { index, progress }),
                         &|| cancel.load(Ordering::SeqCst),
                     );
-                    if let Ok(mut free) = available.lock() {
-                        *free += need;
-                    }
-                    freed.notify_all();
-                    let Some(review) = review else { break };
+                    let release = || {
+                        if let Ok(mut free) = available.lock() {
+                            *free += need;
+                        }
+                        freed.notify_all();
+                    };
+                    let Some(review) = review else {
+                        release();
+                        break;
+                    };
                     let part = Part { schema_version: SCHEMA_VERSION, fingerprint, review };
                     if let Err(err) = write_part(&batch.out, &part) {
                         if let Ok(mut f) = failure.lock() {
                             f.get_or_insert(err);
                         }
+                        release();
                         break;
                     }
+                    // Finished before the memory is given back: a run's events never overlap a run it kept
+                    // waiting.
                     events(Event::Finished { index, review: &part.review, reused: false });
+                    release();
                     if let Ok(mut r) = results.lock() {
                         r[index] = Some((part.review, false));
                     }
@@ -156,4 +165,58 @@ pub fn write_outputs(out: &Path, reviews: &[RunReview], context: &ReportContext)
     let html = render(&owned, context);
     write_atomically(&paths[2], |file| std::io::Write::write_all(file, html.as_bytes()))?;
     Ok(paths)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs overlap up to `jobs` when the budget allows, and never when it holds one run's estimate only;
+    /// every run gets its part and a row.
+    #[test]
+    fn the_memory_budget_limits_how_many_runs_overlap() {
+        let dir = tempfile::tempdir().unwrap();
+        let runs: Vec<PathBuf> = (0..6)
+            .map(|k| {
+                let path = dir.path().join(format!("junk_{k}.mcap"));
+                std::fs::write(&path, vec![b'x'; 1000 + k]).unwrap();
+                path
+            })
+            .collect();
+        let most_at_once = |budget: u64| {
+            let batch = Batch {
+                runs: runs.clone(),
+                out: dir.path().join(format!("out_{budget}")),
+                options: ReviewOptions::default(),
+                model: None,
+                jobs: 3,
+                memory_budget_bytes: budget,
+                fresh: false,
+            };
+            let (running, most) = (AtomicUsize::new(0), AtomicUsize::new(0));
+            let outcome = review_all(
+                &batch,
+                &|event| match event {
+                    Event::Started { .. } => {
+                        let now = running.fetch_add(1, Ordering::SeqCst) + 1;
+                        most.fetch_max(now, Ordering::SeqCst);
+                        // Long enough for the other workers to try to start.
+                        std::thread::sleep(std::time::Duration::from_millis(30));
+                    }
+                    Event::Finished { .. } => {
+                        running.fetch_sub(1, Ordering::SeqCst);
+                    }
+                    Event::Progress { .. } => {}
+                },
+                &AtomicBool::new(false),
+            )
+            .unwrap();
+            assert_eq!(outcome.reviews.len(), 6);
+            assert!(outcome.reviews.iter().all(|r| r.run.error.is_some()), "junk is unreadable, and a row");
+            most.load(Ordering::SeqCst)
+        };
+        let one = run_estimate_bytes(1005);
+        assert_eq!(most_at_once(one), 1);
+        assert_eq!(most_at_once(one * 3), 3);
+    }
 }
