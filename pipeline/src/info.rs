@@ -259,7 +259,7 @@ pub fn report(recording: &Recording, path: &Path) -> InfoReport {
 }
 
 /// `err` and its sources, joined by ": " (the form the binary prints errors in).
-fn error_chain(err: &dyn std::error::Error) -> String {
+pub fn error_chain(err: &dyn std::error::Error) -> String {
     let mut text = err.to_string();
     let mut cause = err.source();
     while let Some(c) = cause {

@@ -15,6 +15,7 @@ use humanoidpano::model::candle_core::Device;
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 use pipeline::calib::{evenly_spaced, load_calib_frames};
 use pipeline::compare;
+use pipeline::info::error_chain;
 use pipeline::model_io::{frame_gravity, frame_inputs, predict_frame};
 use pipeline::source::Source;
 use recording::file::Recording;
@@ -557,18 +558,6 @@ fn moments(
         }
     }
     chosen
-}
-
-/// `err` and its sources, joined by ": ".
-pub fn error_chain(err: &dyn std::error::Error) -> String {
-    let mut text = err.to_string();
-    let mut cause = err.source();
-    while let Some(c) = cause {
-        text.push_str(": ");
-        text.push_str(&c.to_string());
-        cause = c.source();
-    }
-    text
 }
 
 #[cfg(test)]
