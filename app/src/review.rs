@@ -99,7 +99,7 @@ fn thresholds(args: &ReviewArgs) -> anyhow::Result<Thresholds> {
 }
 
 fn context(thresholds: &Thresholds) -> ReportContext {
-    let command = std::env::args().map(|a| shell_word(&a)).collect::<Vec<_>>().join(" ");
+    let command = std::env::args().map(|a| review::report::shell_quote(&a)).collect::<Vec<_>>().join(" ");
     ReportContext {
         title: "hpano review".into(),
         generated_at: utc_now(),
@@ -278,15 +278,6 @@ fn summarise(
         println!("wrote {}", path.display());
     }
     Ok(())
-}
-
-/// `word` quoted for a POSIX shell when it needs it.
-fn shell_word(word: &str) -> String {
-    if !word.is_empty() && word.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_./=:,+@".contains(&b)) {
-        word.to_owned()
-    } else {
-        format!("'{}'", word.replace('\'', r"'\''"))
-    }
 }
 
 /// The current UTC time as `YYYY-MM-DD HH:MM:SSZ` (civil-from-days, no time-zone database needed).

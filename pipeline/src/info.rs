@@ -83,23 +83,22 @@ impl Stats {
 }
 
 fn gaps(times: &[u64]) -> (Option<f64>, u64) {
-    let mut intervals: Vec<f64> = times.windows(2).map(|w| (w[1] - w[0]) as f64).collect();
-    if intervals.is_empty() {
-        return (None, 0);
-    }
-    let max_gap = intervals.iter().copied().fold(0.0, f64::max);
-    let dropped = {
-        let mut sorted = intervals.clone();
-        sorted.sort_by(f64::total_cmp);
-        let period = sorted[sorted.len() / 2];
-        if period > 0.0 {
-            intervals.iter().map(|i| ((i / period).round() as u64).saturating_sub(1)).sum()
-        } else {
-            0
+    let max_gap = times.windows(2).map(|w| w[1].saturating_sub(w[0])).max();
+    (max_gap.map(|g| g as f64 * 1e-6), missing_by_median_period(times).iter().sum())
+}
+
+/// For each interval between consecutive (sorted) `times`: the messages missing in it by the median
+/// interval, round(interval / median) - 1; all 0 when the median is 0. `hpano info`'s `dropped` is their sum.
+pub fn missing_by_median_period(times: &[u64]) -> Vec<u64> {
+    let intervals: Vec<f64> = times.windows(2).map(|w| w[1].saturating_sub(w[0]) as f64).collect();
+    let mut sorted = intervals.clone();
+    sorted.sort_by(f64::total_cmp);
+    match sorted.get(sorted.len() / 2) {
+        Some(&period) if period > 0.0 => {
+            intervals.iter().map(|i| ((i / period).round() as u64).saturating_sub(1)).collect()
         }
-    };
-    intervals.clear();
-    (Some(max_gap * 1e-6), dropped)
+        _ => vec![0; intervals.len()],
+    }
 }
 
 fn topic_report(recording: &Recording, channel_index: u32, channel: &ChannelInfo) -> TopicReport {
@@ -268,4 +267,18 @@ pub fn error_chain(err: &dyn std::error::Error) -> String {
         cause = c.source();
     }
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_missing_by_the_median_period() {
+        assert_eq!(missing_by_median_period(&[0, 100, 200, 400, 500, 800]), [0, 0, 1, 0, 2]);
+        assert_eq!(gaps(&[0, 100, 200, 400, 500, 800]), (Some(300.0 * 1e-6), 3));
+        assert_eq!(missing_by_median_period(&[5, 5, 5]), [0, 0], "a zero median counts nothing");
+        assert!(missing_by_median_period(&[7]).is_empty());
+        assert_eq!(gaps(&[7]), (None, 0));
+    }
 }

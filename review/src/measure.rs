@@ -153,14 +153,14 @@ pub fn review_run(
     let mut review = RunReview { run, frames: Vec::new(), moments: Vec::new() };
     sensors(&source, path, &mut review.run);
     let mut matrix = ConfusionMatrix::new(NUM_CLASSES).ok();
-    review.frames = frames(&source, &mut review.run, model, matrix.as_mut(), progress, cancelled)?;
+    let (rows, recorded) = frames(&source, &mut review.run, model, matrix.as_mut(), progress, cancelled)?;
+    review.frames = rows;
     if let Some(matrix) = matrix.filter(|m| m.total() > 0) {
         let metrics = matrix.metrics(MetricOptions::default());
         review.run.accuracy = Some(metrics.acc);
         review.run.miou = Some(metrics.m_iou);
         review.run.model = Some(if model.is_some() { "weights" } else { "recorded" }.to_owned());
     }
-    let recorded = recorded_extrinsic(&source, &review.frames);
     if let Some(recorded) = &recorded {
         calibration(&source, recorded, options, &mut review, progress, cancelled)?;
     }
@@ -223,7 +223,8 @@ fn sensors(source: &Source, path: &Path, run: &mut RunRow) {
     }
 }
 
-/// Per-frame sensor, clock and model measures; the run's frame and scan counts and model confusion.
+/// Per-frame sensor, clock and model measures; the run's frame and scan counts and model confusion; and the
+/// recorded `pano_from_lidar` at the first frame with a scan that has one.
 fn frames(
     source: &Source,
     run: &mut RunRow,
@@ -231,14 +232,15 @@ fn frames(
     mut matrix: Option<&mut ConfusionMatrix>,
     progress: &mut dyn FnMut(Progress),
     cancelled: &dyn Fn() -> bool,
-) -> Option<Vec<FrameRow>> {
+) -> Option<(Vec<FrameRow>, Option<Isometry3>)> {
     let entries = &source.frames.entries;
     let total = entries.len();
     let stamps: Vec<u64> = entries.iter().map(|e| e.stamp_ns).collect();
-    let period_ns = median_period_ns(&stamps);
+    let missing = pipeline::info::missing_by_median_period(&stamps);
     let first_ns = stamps.first().copied().unwrap_or(0);
     let device = Device::Cpu;
     let mut rows = Vec::with_capacity(total);
+    let mut recorded = None;
     for i in 0..total {
         if cancelled() {
             return None;
@@ -252,10 +254,7 @@ fn frames(
             stamp_ns,
             time_s: stamp_ns.saturating_sub(first_ns) as f64 * 1e-9,
             gap_before_ms: gap_ns.map(|g| g as f64 * 1e-6),
-            dropped_before: match (gap_ns, period_ns) {
-                (Some(gap), Some(period)) => ((gap as f64 / period as f64).round() as u32).saturating_sub(1),
-                _ => 0,
-            },
+            dropped_before: i.checked_sub(1).map_or(0, |k| missing[k] as u32),
             ..Default::default()
         };
         // A frame that does not load (a bad chunk) keeps its timing; the damage is in the run's report.
@@ -263,6 +262,9 @@ fn frames(
             row.offset_ms = frame.lidar_offset_ns.map(|o| o as f64 * 1e-6);
             row.points = frame.scan.as_ref().map(|s| s.points.len() as u32);
             run.scans += u32::from(frame.scan.is_some());
+            if frame.scan.is_some() {
+                recorded = recorded.or(frame.pano_from_lidar);
+            }
             let prediction = match model {
                 Some(m) if frame.bev_gt.is_some() => predicted_map(source, &frame, m, &device),
                 Some(_) => None,
@@ -283,7 +285,7 @@ fn frames(
     }
     run.frames = total as u32;
     progress(Progress { stage: Stage::Frames, done: total, total });
-    Some(rows)
+    Some((rows, recorded))
 }
 
 fn predicted_map(source: &Source, frame: &Frame, m: &ModelRun<'_>, device: &Device) -> Option<BevMap> {
@@ -291,23 +293,6 @@ fn predicted_map(source: &Source, frame: &Frame, m: &ModelRun<'_>, device: &Devi
     let gravity = frame_gravity(frame, &source.tf);
     let prediction = predict_frame(m.model, m.cfg, &inputs, &gravity, m.adjustment, device).ok()?;
     Some(pipeline::infer::prediction_map(frame, m.cfg, &gravity, prediction))
-}
-
-/// The median interval between consecutive stamps (None with fewer than two).
-fn median_period_ns(stamps: &[u64]) -> Option<u64> {
-    let mut intervals: Vec<u64> = stamps.windows(2).map(|w| w[1].saturating_sub(w[0])).collect();
-    if intervals.is_empty() {
-        return None;
-    }
-    intervals.sort_unstable();
-    Some(intervals[intervals.len() / 2]).filter(|&p| p > 0)
-}
-
-/// The recorded `pano_from_lidar` at the first frame with a scan that has one.
-fn recorded_extrinsic(source: &Source, rows: &[FrameRow]) -> Option<Isometry3> {
-    rows.iter()
-        .filter(|r| r.points.is_some())
-        .find_map(|r| source.frame(r.frame as usize).ok()?.pano_from_lidar)
 }
 
 /// NID at the recorded extrinsic on the scored frames; the quick refinement; then the best rotation of each
@@ -565,11 +550,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn medians_and_periods() {
+    fn medians() {
         assert_eq!(median(vec![3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), Some(2.5));
         assert_eq!(median(Vec::new()), None);
-        assert_eq!(median_period_ns(&[0, 100, 200, 400, 500]), Some(100));
-        assert_eq!(median_period_ns(&[7]), None);
     }
 }

@@ -106,7 +106,7 @@ fn escape(text: &str) -> String {
 }
 
 /// Quotes a word for a POSIX shell when it holds anything but the usual path characters.
-fn shell_quote(word: &str) -> String {
+pub fn shell_quote(word: &str) -> String {
     let plain =
         !word.is_empty() && word.chars().all(|c| c.is_ascii_alphanumeric() || "/._-+,:=@%".contains(c));
     if plain { word.to_owned() } else { format!("'{}'", word.replace('\'', "'\\''")) }
