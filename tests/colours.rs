@@ -58,8 +58,10 @@ fn export_colours_equal_the_viewers() -> anyhow::Result<()> {
     }
 
     // Ranges: the export's points on the panorama against the viewer's panorama drawables for each frame,
-    // at full opacity and without occlusion (the viewer's other defaults, the same range limits).
-    let settings = PanoramaSettings { opacity: 1.0, occlusion: false, ..PanoramaSettings::default() };
+    // at full opacity, without occlusion and with the manual colour scale (the export bakes the fixed range
+    // limits; the viewer's default scale is each frame's 2nd-98th percentile), the same range limits.
+    let settings =
+        PanoramaSettings { opacity: 1.0, occlusion: false, auto_range: false, ..PanoramaSettings::default() };
     assert_eq!((settings.min_range_m, settings.max_range_m), (options.min_range_m, options.max_range_m));
     let exported = rows::<Color>(&chunks, path::PANO_LIDAR, rerun::Points2D::descriptor_colors().component);
     let recording = Recording::open(&input)?;

@@ -7,6 +7,7 @@ mod calib;
 mod colours;
 mod conformance;
 mod container;
+mod deskew;
 mod export;
 mod model;
 mod review_runs;

@@ -98,14 +98,7 @@ pub fn start() {
         web_sys::console::error_1(&"hpano: the page has no <canvas id=\"hpano_canvas\">".into());
         return;
     };
-    let startup = Startup {
-        file: None,
-        first_frame: 0,
-        screenshot: None,
-        cache_bytes: 512 << 20,
-        workers: 1,
-        fresh: false,
-    };
+    let startup = Startup { cache_bytes: 512 << 20, workers: 1, ..Default::default() };
     wasm_bindgen_futures::spawn_local(async move {
         let started = eframe::WebRunner::new()
             .start(

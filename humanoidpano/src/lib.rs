@@ -33,6 +33,7 @@ pub mod augment;
 pub mod bev;
 pub mod calib;
 pub mod classes;
+pub mod deskew;
 pub mod equirect;
 pub mod error;
 pub mod fastmath;

@@ -9,13 +9,14 @@ use humanoidpano::model::trace::{self, TraceSelection, build_trace};
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 use recording::frames::{Frame, Topics};
 use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
+use recording::tf::TfBuffer;
 use recording::writer::{WriterOptions, copy_and_add};
 
 use crate::model_io::{FileProgress, FramePrediction, Gravity, frame_gravity, frame_inputs, predict_frame};
 use crate::source::Source;
 use crate::{Error, Result};
 
-/// How `infer_recording` runs the model.
+/// How `infer_recording` and `infer_frame` run the model.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct InferOptions<'a> {
     /// Trace the query cells whose row and column are multiples of this (every layer).
@@ -50,25 +51,13 @@ pub fn infer_recording(
     }
     let topics = Topics::default();
     // Predictions keyed by the log time of their panorama message.
-    let mut outputs: HashMap<u64, (BevMap, SdaTrace)> = HashMap::new();
+    let mut outputs: HashMap<u64, InferredFrame> = HashMap::new();
     let total = source.frames.len();
-    let selection = TraceSelection::Stride(options.trace_stride.max(1));
     progress(FileProgress { file: 0, done: 0, total });
     for i in 0..total {
         progress(FileProgress { file: 0, done: i + 1, total });
         let frame = source.frame(i)?;
-        let inputs = frame_inputs(&frame, cfg)?;
-        let gravity = frame_gravity(&frame, &source.tf);
-        let prediction = predict_frame(model, cfg, &inputs, &gravity, options.adjustment, &device)?;
-        let trace = build_trace(
-            &prediction.output,
-            &cfg.name,
-            0,
-            &prediction.queries,
-            &selection.indices(&prediction.queries),
-        )?;
-        let map = prediction_map(&frame, cfg, &gravity, prediction);
-        outputs.insert(frame.stamp_ns, (map, trace_message(frame.pano_stamp_ns, trace)));
+        outputs.insert(frame.stamp_ns, infer_frame(&frame, &source.tf, model, cfg, options, &device)?);
     }
     let pano_topic = source.frames.pano_topic.clone();
     let mut predictions = 0usize;
@@ -79,16 +68,50 @@ pub fn infer_recording(
         &[topics.bev_pred.as_str(), topics.sda.as_str()],
         |message, writer| {
             if message.channel.topic == pano_topic
-                && let Some((map, trace)) = outputs.get(&message.log_time)
+                && let Some(InferredFrame { bev_pred, sda }) = outputs.get(&message.log_time)
             {
-                writer.write(&topics.bev_pred, map, message.log_time)?;
-                writer.write(&topics.sda, trace, message.log_time)?;
+                writer.write(&topics.bev_pred, bev_pred, message.log_time)?;
+                writer.write(&topics.sda, sda, message.log_time)?;
                 predictions += 1;
             }
             Ok(())
         },
     )?;
     Ok(InferSummary { path: writer.finish()?, predictions })
+}
+
+/// The model's answer on one frame, as the recorded messages `infer_recording` writes.
+#[derive(Clone, Debug)]
+pub struct InferredFrame {
+    /// The prediction (`/humanoidpano/bev/pred`).
+    pub bev_pred: BevMap,
+    /// The SDA trace of the query cells on the `trace_stride` grid (`/humanoidpano/sda`).
+    pub sda: SdaTrace,
+}
+
+/// Runs `model` (of config `cfg`) on `frame`, its gravity reference from `tf`: the prediction and the SDA
+/// trace `infer_recording` writes for it (the viewer's live prediction runs this too).
+pub fn infer_frame(
+    frame: &Frame,
+    tf: &TfBuffer,
+    model: &HumanoidPano,
+    cfg: &ModelConfig,
+    options: &InferOptions<'_>,
+    device: &Device,
+) -> Result<InferredFrame> {
+    let inputs = frame_inputs(frame, cfg)?;
+    let gravity = frame_gravity(frame, tf);
+    let prediction = predict_frame(model, cfg, &inputs, &gravity, options.adjustment, device)?;
+    let selection = TraceSelection::Stride(options.trace_stride.max(1));
+    let trace = build_trace(
+        &prediction.output,
+        &cfg.name,
+        0,
+        &prediction.queries,
+        &selection.indices(&prediction.queries),
+    )?;
+    let bev_pred = prediction_map(frame, cfg, &gravity, prediction);
+    Ok(InferredFrame { bev_pred, sda: trace_message(frame.pano_stamp_ns, trace) })
 }
 
 /// The prediction as a recorded BEV map: the grid lies in `bev`, its pose given in the camera's frame (the

@@ -4,6 +4,7 @@
 
 pub mod calib;
 pub mod compare;
+pub mod deskew;
 pub mod error;
 pub mod eval;
 pub mod infer;

@@ -1,9 +1,12 @@
 //! Decode speed of big ROS 2 messages: an 8K JPEG-sized CompressedImage, a 500 x 500 BevMap, a 20 000-point
-//! Livox CustomMsg and PointCloud2 (typed), and the generic decoder on the same BevMap and CustomMsg.
+//! Livox CustomMsg and PointCloud2 (typed), and the generic decoder on the same BevMap and CustomMsg; and
+//! of an Insta360 X4-sized panorama JPEG (5760 x 2880, q90, 4:2:0) in full and at 1/2, 1/4, 1/8.
 
 use std::hint::black_box;
+use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use recording::image_decode::{self, JpegBackend};
 use recording::msgs::decode::{decode_generic, decode_message};
 use recording::msgs::ros2::{self, Ros2Message};
 use recording::msgs::types::{BevMap, CompressedImage, Header, LivoxCustomMsg, LivoxPoint, PointCloud2};
@@ -71,5 +74,56 @@ fn bench_decode(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_decode);
+/// A textured 5760 x 2880 equirectangular-like image: smooth sky-to-ground gradients, sinusoidal
+/// structure at several scales, 40 px edges and fine hash noise of +-4 levels (sensor-like grain), encoded
+/// by libjpeg-turbo at q90 with 4:2:0 chroma as cameras write it.
+fn panorama_jpeg(width: usize, height: usize) -> Vec<u8> {
+    let mut pixels = Vec::with_capacity(width * height * 3);
+    for y in 0..height {
+        for x in 0..width {
+            let (u, v) = (x as f32 / width as f32, y as f32 / height as f32);
+            let waves = 24.0 * (u * 90.0).sin() * (v * 40.0).cos() + 12.0 * (u * 700.0 + v * 300.0).sin();
+            let edge = if (x / 40 + y / 40) % 7 == 0 { 50.0 } else { 0.0 };
+            let hash = (x as u32).wrapping_mul(0x9e37_79b1) ^ (y as u32).wrapping_mul(0x85eb_ca77);
+            let noise = (hash >> 29) as f32 - 4.0;
+            let base = [90.0 + 120.0 * v, 140.0 - 40.0 * v, 200.0 - 150.0 * v];
+            for (c, b) in base.iter().enumerate() {
+                pixels.push((b + waves * (1.0 - 0.3 * c as f32) + edge + noise).clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    let image = turbojpeg::Image {
+        pixels: &pixels[..],
+        width,
+        pitch: width * 3,
+        height,
+        format: turbojpeg::PixelFormat::RGB,
+    };
+    turbojpeg::compress(image, 90, turbojpeg::Subsamp::Sub2x2).unwrap().to_vec()
+}
+
+fn bench_panorama(c: &mut Criterion) {
+    let jpeg = panorama_jpeg(5760, 2880);
+    eprintln!("panorama JPEG 5760x2880 q90 4:2:0: {} bytes", jpeg.len());
+    let image = CompressedImage { header: header(), format: "jpeg".into(), data: &jpeg };
+    let mut group = c.benchmark_group("pano 5760x2880");
+    group.sample_size(10).measurement_time(Duration::from_secs(4));
+    group.bench_function("full image (zune-jpeg)", |b| {
+        b.iter(|| image_decode::decode_rgb8(black_box(&image)).unwrap())
+    });
+    for denominator in [1, 2, 4, 8] {
+        group.bench_function(format!("1/{denominator} libjpeg-turbo"), |b| {
+            b.iter(|| {
+                image_decode::decode_jpeg_with(JpegBackend::LibjpegTurbo, black_box(&jpeg), denominator)
+                    .unwrap()
+            })
+        });
+    }
+    group.bench_function("1/4 jpeg-decoder", |b| {
+        b.iter(|| image_decode::decode_jpeg_with(JpegBackend::JpegDecoder, black_box(&jpeg), 4).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_decode, bench_panorama);
 criterion_main!(benches);

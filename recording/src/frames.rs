@@ -7,7 +7,7 @@ use humanoidpano::{Isometry3, LidarScan};
 use crate::{
     Error, Result,
     file::{MessageRef, RawMessage, Recording},
-    image_decode::{self, Rgb8Image},
+    image_decode::{self, Rgb8Image, ScaledRgb8},
     msgs::{BevMap, CompressedImage, Header, SdaTrace, decode::Decoded},
     pointcloud,
     tf::TfBuffer,
@@ -234,6 +234,23 @@ impl Panorama {
                 data,
             }),
             Panorama::Raw(image) => Ok(image.clone()),
+        }
+    }
+
+    /// RGB pixels at 1/d of full size, d = [`image_decode::jpeg_scale_for`]`(width, wanted_width)` (at least
+    /// `wanted_width` wide where the panorama is): see [`image_decode::decode_rgb8_scaled`]. A raw panorama
+    /// is box-downscaled (decoder `"raw"`).
+    pub fn to_rgb8_scaled(&self, wanted_width: u32) -> Result<ScaledRgb8> {
+        match self {
+            Panorama::Compressed { format, data, .. } => image_decode::decode_rgb8_scaled(
+                &CompressedImage { header: Default::default(), format: format.clone(), data },
+                wanted_width,
+            ),
+            Panorama::Raw(image) => {
+                let denominator = image_decode::jpeg_scale_for(image.width, wanted_width);
+                let image = image_decode::box_downscale(image, denominator)?;
+                Ok(ScaledRgb8 { image, denominator, decoder: "raw" })
+            }
         }
     }
 }

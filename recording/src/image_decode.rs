@@ -1,5 +1,6 @@
-//! Images to packed RGB8: JPEG/PNG size from the header alone, full JPEG/PNG decode, and raw-image
-//! conversion (colour, mono and depth encodings). Must not resample, tile or upload images.
+//! Images to packed RGB8: JPEG/PNG size from the header alone, full or scaled JPEG/PNG decode (1/2, 1/4,
+//! 1/8: JPEG in the DCT domain, others through an integer box filter), and raw-image conversion (colour,
+//! mono and depth encodings). Must not tile or upload images, nor resample by other than those scales.
 //!
 //! Sizes are checked before anything is allocated: a side over [`MAX_SIDE`] px or more than
 //! [`MAX_PIXELS`] pixels is refused. Grey encodings map to R = G = B:
@@ -230,6 +231,259 @@ pub fn decode_rgb8(image: &CompressedImage<'_>) -> Result<Rgb8Image> {
     Ok(Rgb8Image { width, height, data: rgb.into_raw() })
 }
 
+/// The DCT-domain scales JPEG decoders offer, as denominators of the full size (1, 1/2, 1/4, 1/8).
+pub const JPEG_SCALE_DENOMINATORS: [u32; 4] = [1, 2, 4, 8];
+
+/// The largest denominator d (1,2,4,8) with ceil(full_width/d) >= wanted_width; 1 when wanted >= full.
+pub fn jpeg_scale_for(full_width: u32, wanted_width: u32) -> u32 {
+    JPEG_SCALE_DENOMINATORS
+        .iter()
+        .rev()
+        .copied()
+        .find(|&denominator| full_width.div_ceil(denominator) >= wanted_width)
+        .unwrap_or(1)
+}
+
+/// An image decoded at 1/`denominator` of its full size: `ceil(width / denominator)` x
+/// `ceil(height / denominator)` px.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ScaledRgb8 {
+    pub image: Rgb8Image,
+    pub denominator: u32,
+    /// What produced the pixels: [`JpegBackend::name`] (JPEG, scaled in the DCT domain), `"image"` (a full
+    /// decode by the `image` crate, then [`box_downscale`]) or `"raw"` (a raw image, box-downscaled).
+    pub decoder: &'static str,
+}
+
+/// A JPEG decoder that scales in the DCT domain.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JpegBackend {
+    /// libjpeg-turbo's TurboJPEG library (native builds only; an error in the browser build).
+    LibjpegTurbo,
+    /// The pure-Rust `jpeg-decoder` crate (every target; the browser's decoder).
+    JpegDecoder,
+}
+
+impl JpegBackend {
+    pub fn name(self) -> &'static str {
+        match self {
+            JpegBackend::LibjpegTurbo => "libjpeg-turbo",
+            JpegBackend::JpegDecoder => "jpeg-decoder",
+        }
+    }
+}
+
+/// The backends [`decode_rgb8_scaled`] tries, in order, before a full decode by the `image` crate.
+const JPEG_BACKENDS: &[JpegBackend] = if cfg!(target_arch = "wasm32") {
+    &[JpegBackend::JpegDecoder]
+} else {
+    &[JpegBackend::LibjpegTurbo, JpegBackend::JpegDecoder]
+};
+
+/// Decodes at 1/denominator of full size ("at least wanted_width wide"): JPEG in the DCT domain
+/// (libjpeg-turbo natively, the pure-Rust `jpeg-decoder` in wasm); other formats full decode + box filter.
+///
+/// The denominator is [`jpeg_scale_for`]`(width, wanted_width)`. A JPEG one DCT decoder refuses (CMYK for
+/// libjpeg-turbo, a warning such as extraneous bytes, a failed init) goes to the next one, and last to the
+/// `image` crate's full decode; the error names every decoder's reason when all refuse.
+pub fn decode_rgb8_scaled(image: &CompressedImage<'_>, wanted_width: u32) -> Result<ScaledRgb8> {
+    let format = compressed_format(image)?;
+    let (width, _) = image_size(image)?;
+    let denominator = jpeg_scale_for(width, wanted_width);
+    let full_decode = || -> Result<ScaledRgb8> {
+        let full = decode_rgb8(image)?;
+        Ok(ScaledRgb8 { image: box_downscale(&full, denominator)?, denominator, decoder: "image" })
+    };
+    if format != CompressedFormat::Jpeg {
+        return full_decode();
+    }
+    let reason = |e: Error| match e {
+        Error::ImageDecode { reason, .. } => reason,
+        other => other.to_string(),
+    };
+    let mut reasons = Vec::new();
+    for &backend in JPEG_BACKENDS {
+        match decode_jpeg_with(backend, image.data, denominator) {
+            Ok(scaled) => return Ok(ScaledRgb8 { image: scaled, denominator, decoder: backend.name() }),
+            Err(e) => reasons.push(format!("{}: {}", backend.name(), reason(e))),
+        }
+    }
+    full_decode().map_err(|e| {
+        reasons.push(format!("image: {}", reason(e)));
+        Error::ImageDecode { format: "JPEG".to_owned(), reason: reasons.join("; ") }
+    })
+}
+
+/// Decodes a JPEG at 1/`denominator` (one of [`JPEG_SCALE_DENOMINATORS`]) of its full size with one
+/// backend, to RGB (grey replicated, CMYK converted). Sizes are checked as in [`decode_rgb8`].
+pub fn decode_jpeg_with(backend: JpegBackend, data: &[u8], denominator: u32) -> Result<Rgb8Image> {
+    if !JPEG_SCALE_DENOMINATORS.contains(&denominator) {
+        return Err(Error::InvalidValue {
+            what: format!("JPEG scale denominator (one of {JPEG_SCALE_DENOMINATORS:?})"),
+            value: denominator.to_string(),
+        });
+    }
+    let (width, height) = jpeg_size(data)?;
+    check_size(width, height)?;
+    let scaled =
+        ScaledSize { width: width.div_ceil(denominator), height: height.div_ceil(denominator), denominator };
+    let decoded = match backend {
+        JpegBackend::LibjpegTurbo => turbo::decode(data, (width, height), scaled),
+        JpegBackend::JpegDecoder => pure::decode(data, (width, height), scaled),
+    };
+    decoded.map_err(|reason| Error::ImageDecode { format: format!("JPEG ({})", backend.name()), reason })
+}
+
+/// The output size of a decode at 1/`denominator`, px.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct ScaledSize {
+    width: u32,
+    height: u32,
+    denominator: u32,
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+mod turbo {
+    use super::{Rgb8Image, ScaledSize};
+
+    /// TurboJPEG 2.x (`tjDecompress2`) scales by the largest of its factors (2, 15/8, .., 1/8) whose output
+    /// fits the buffer; asked for `ceil(size / d)` that is exactly 1/d (each larger factor gives more pixels).
+    pub(super) fn decode(data: &[u8], full: (u32, u32), scaled: ScaledSize) -> Result<Rgb8Image, String> {
+        let mut decompressor = turbojpeg::Decompressor::new().map_err(|e| format!("init: {e}"))?;
+        let header = decompressor.read_header(data).map_err(|e| e.to_string())?;
+        if (header.width, header.height) != (full.0 as usize, full.1 as usize) {
+            return Err(format!(
+                "header says {} x {} but the SOF marker {} x {}",
+                header.width, header.height, full.0, full.1
+            ));
+        }
+        let (width, height) = (scaled.width as usize, scaled.height as usize);
+        let mut pixels = vec![0u8; width * height * 3];
+        let output = turbojpeg::Image {
+            pixels: &mut pixels[..],
+            width,
+            pitch: width * 3,
+            height,
+            format: turbojpeg::PixelFormat::RGB,
+        };
+        decompressor.decompress(data, output).map_err(|e| e.to_string())?;
+        Ok(Rgb8Image { width: scaled.width, height: scaled.height, data: pixels })
+    }
+}
+
+#[cfg(target_arch = "wasm32")]
+mod turbo {
+    use super::{Rgb8Image, ScaledSize};
+
+    pub(super) fn decode(_: &[u8], _: (u32, u32), _: ScaledSize) -> Result<Rgb8Image, String> {
+        Err("libjpeg-turbo is not part of the browser build".to_owned())
+    }
+}
+
+mod pure {
+    use super::{MAX_PIXELS, Rgb8Image, ScaledSize, box_downscale};
+    use jpeg_decoder::{Decoder, PixelFormat};
+
+    /// `Decoder::scale` picks the smallest of 1/8, 1/4, 1/2, 1 reaching the request on *either* axis, so only
+    /// the longer side is requested. Images under 5 px a side can land on a smaller scale with the same
+    /// length along that side; those are decoded in full and box-downscaled.
+    pub(super) fn decode(data: &[u8], full: (u32, u32), scaled: ScaledSize) -> Result<Rgb8Image, String> {
+        let (width, height) = full;
+        let request =
+            if width >= height { (scaled.width as u16, u16::MAX) } else { (u16::MAX, scaled.height as u16) };
+        let image = decode_at(data, request)?;
+        if (image.width, image.height) == (scaled.width, scaled.height) {
+            return Ok(image);
+        }
+        let full_image = decode_at(data, (width as u16, height as u16))?;
+        if (full_image.width, full_image.height) != full {
+            return Err(format!(
+                "decoded {} x {}, the header says {width} x {height}",
+                full_image.width, full_image.height
+            ));
+        }
+        box_downscale(&full_image, scaled.denominator).map_err(|e| e.to_string())
+    }
+
+    fn decode_at(data: &[u8], request: (u16, u16)) -> Result<Rgb8Image, String> {
+        let mut decoder = Decoder::new(data);
+        // CMYK, 4 bytes a pixel, is the widest 8-bit output.
+        decoder.set_max_decoding_buffer_size(MAX_PIXELS as usize * 4);
+        let (width, height) = decoder.scale(request.0, request.1).map_err(|e| e.to_string())?;
+        let pixels = decoder.decode().map_err(|e| e.to_string())?;
+        let info = decoder.info().ok_or("no image info after decoding")?;
+        let (width, height) = (u32::from(width), u32::from(height));
+        let count = width as usize * height as usize;
+        let bytes = info.pixel_format.pixel_bytes();
+        if pixels.len() != count * bytes {
+            return Err(format!(
+                "{} bytes for {width} x {height} {:?} pixels (expected {})",
+                pixels.len(),
+                info.pixel_format,
+                count * bytes
+            ));
+        }
+        let data = match info.pixel_format {
+            PixelFormat::RGB24 => pixels,
+            PixelFormat::L8 => pixels.iter().flat_map(|&v| [v, v, v]).collect(),
+            // 12- and 16-bit lossless JPEGs, native-endian: the high byte.
+            PixelFormat::L16 => pixels
+                .chunks_exact(2)
+                .flat_map(|p| {
+                    let v = (u16::from_ne_bytes([p[0], p[1]]) >> 8) as u8;
+                    [v, v, v]
+                })
+                .collect(),
+            // jpeg-decoder undoes Adobe's inversion: 0 is no ink. The naive conversion (no colour management),
+            // as `image` 0.24 did with this decoder: channel = (255 - ink) * (255 - k) / 255.
+            PixelFormat::CMYK32 => pixels
+                .chunks_exact(4)
+                .flat_map(|p| {
+                    let paper = 255 - u32::from(p[3]);
+                    let channel = |ink: u8| (((255 - u32::from(ink)) * paper + 127) / 255) as u8;
+                    [channel(p[0]), channel(p[1]), channel(p[2])]
+                })
+                .collect(),
+        };
+        Ok(Rgb8Image { width, height, data })
+    }
+}
+
+/// Averages `denominator` x `denominator` blocks (rounded to nearest; the last row and column of blocks
+/// average the pixels they cover): `ceil(width / d)` x `ceil(height / d)` px. Denominator 1 (or 0) copies.
+pub fn box_downscale(image: &Rgb8Image, denominator: u32) -> Result<Rgb8Image> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    if image.data.len() != w * h * 3 {
+        return Err(Error::InvalidValue {
+            what: format!("RGB8 image data of {w} x {h} px (expected {} bytes)", w * h * 3),
+            value: format!("{} bytes", image.data.len()),
+        });
+    }
+    let d = denominator.max(1) as usize;
+    if d == 1 {
+        return Ok(image.clone());
+    }
+    let (out_w, out_h) = (w.div_ceil(d), h.div_ceil(d));
+    let mut data = Vec::with_capacity(out_w * out_h * 3);
+    let mut sums = vec![[0u64; 3]; out_w];
+    for out_y in 0..out_h {
+        sums.fill([0; 3]);
+        let rows = out_y * d..((out_y + 1) * d).min(h);
+        let row_count = rows.len();
+        for row in image.data[rows.start * w * 3..rows.end * w * 3].chunks_exact(w * 3) {
+            for (x, px) in row.chunks_exact(3).enumerate() {
+                let sum = &mut sums[x / d];
+                sum.iter_mut().zip(px).for_each(|(s, &v)| *s += u64::from(v));
+            }
+        }
+        for (out_x, sum) in sums.iter().enumerate() {
+            let count = (row_count * (w - out_x * d).min(d)) as u64;
+            data.extend(sum.map(|s| ((s + count / 2) / count) as u8));
+        }
+    }
+    Ok(Rgb8Image { width: out_w as u32, height: out_h as u32, data })
+}
+
 /// Bytes per pixel of the raw encodings [`image_to_rgb8`] converts.
 pub fn bytes_per_pixel(encoding: &str) -> Option<u32> {
     Some(match encoding {
@@ -324,7 +578,9 @@ fn normalise_depth(depths: impl Iterator<Item = Option<f64>> + Clone, out: &mut 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frames::Panorama;
     use crate::msgs::types::Header;
+    use image::ImageEncoder as _;
 
     fn raw<'a>(encoding: &str, width: u32, height: u32, step: u32, data: &'a [u8]) -> Image<'a> {
         Image::new(Header::default(), encoding, width, height, step, data)
@@ -361,5 +617,323 @@ mod tests {
         assert_eq!(jpeg_size(&data).unwrap(), (640, 480));
         assert!(matches!(jpeg_size(&data[..15]), Err(Error::Truncated { .. })));
         assert!(matches!(jpeg_size(&[0xff, 0xd8, 0xff, 0xda]), Err(Error::InvalidValue { .. })));
+    }
+
+    /// A smooth gradient (red along x, green along y) under a 24 px checkerboard in blue: both the easy
+    /// and the hard case for a DCT-domain downscale.
+    fn test_pattern(width: u32, height: u32) -> Rgb8Image {
+        let mut data = Vec::with_capacity(width as usize * height as usize * 3);
+        for y in 0..height {
+            for x in 0..width {
+                let checker = (x / 24 + y / 24) % 2 == 0;
+                data.extend_from_slice(&[
+                    (x * 255 / (width - 1)) as u8,
+                    (y * 255 / (height - 1)) as u8,
+                    if checker { 200 } else { 60 },
+                ]);
+            }
+        }
+        Rgb8Image { width, height, data }
+    }
+
+    fn encode_jpeg(width: u32, height: u32, pixels: &[u8], colour: image::ExtendedColorType) -> Vec<u8> {
+        let mut out = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+            .encode(pixels, width, height, colour)
+            .unwrap();
+        out
+    }
+
+    fn compressed<'a>(format: &str, data: &'a [u8]) -> CompressedImage<'a> {
+        CompressedImage { header: Header::default(), format: format.to_owned(), data }
+    }
+
+    /// Mean |difference| of BT.601 luma, Y = (77 R + 150 G + 29 B) / 256.
+    fn luma_mean_abs_diff(a: &Rgb8Image, b: &Rgb8Image) -> f64 {
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        let luma =
+            |p: &[u8]| (77 * i64::from(p[0]) + 150 * i64::from(p[1]) + 29 * i64::from(p[2])) as f64 / 256.0;
+        let total: f64 =
+            a.data.chunks_exact(3).zip(b.data.chunks_exact(3)).map(|(p, q)| (luma(p) - luma(q)).abs()).sum();
+        total / (a.data.len() / 3) as f64
+    }
+
+    fn mean_abs_diff(a: &Rgb8Image, b: &Rgb8Image) -> f64 {
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        let total: u64 = a.data.iter().zip(&b.data).map(|(&x, &y)| u64::from(x.abs_diff(y))).sum();
+        total as f64 / a.data.len() as f64
+    }
+
+    #[test]
+    fn scale_choice_from_panel_width() {
+        // Insta360 X4: 5760 x 2880 and 7680 x 3840.
+        assert_eq!(jpeg_scale_for(5760, 800), 4); // 1440 >= 800, 720 < 800
+        assert_eq!(jpeg_scale_for(5760, 1440), 4);
+        assert_eq!(jpeg_scale_for(5760, 1441), 2);
+        assert_eq!(jpeg_scale_for(5760, 2880), 2);
+        assert_eq!(jpeg_scale_for(5760, 2881), 1);
+        assert_eq!(jpeg_scale_for(5760, 5760), 1);
+        assert_eq!(jpeg_scale_for(5760, 6000), 1);
+        assert_eq!(jpeg_scale_for(7680, 960), 8);
+        assert_eq!(jpeg_scale_for(7680, 961), 4);
+        assert_eq!(jpeg_scale_for(5760, 0), 8);
+        // ceil: 645 / 8 = 80.6 -> 81 px still reaches 81.
+        assert_eq!(jpeg_scale_for(645, 81), 8);
+        assert_eq!(jpeg_scale_for(645, 82), 4);
+        assert_eq!(jpeg_scale_for(1, 1), 8);
+        assert_eq!(jpeg_scale_for(0, 1), 1);
+    }
+
+    #[test]
+    fn box_downscale_exact() {
+        // 3 x 2 by 2: a full 2 x 2 block and a 1 x 2 edge column; means rounded to nearest.
+        let image = Rgb8Image {
+            width: 3,
+            height: 2,
+            data: vec![0, 10, 255, 1, 10, 255, 7, 7, 7, 0, 10, 255, 2, 11, 254, 9, 8, 7],
+        };
+        let half = box_downscale(&image, 2).unwrap();
+        assert_eq!((half.width, half.height), (2, 1));
+        assert_eq!(half.data, [1, 10, 255, 8, 8, 7]);
+        assert_eq!(box_downscale(&image, 1).unwrap(), image);
+        let one = box_downscale(&image, 8).unwrap();
+        assert_eq!((one.width, one.height, one.data.len()), (1, 1, 3));
+        let short = Rgb8Image { data: vec![0; 17], ..image };
+        assert!(matches!(box_downscale(&short, 2), Err(Error::InvalidValue { .. })));
+    }
+
+    /// The pattern at q90 as `image`'s encoder writes it (4:4:4) and, natively, as libjpeg-turbo does with
+    /// 4:2:0 chroma (what cameras write).
+    fn test_jpegs(pattern: &Rgb8Image) -> Vec<(&'static str, Vec<u8>)> {
+        let (width, height) = (pattern.width, pattern.height);
+        let mut jpegs =
+            vec![("4:4:4", encode_jpeg(width, height, &pattern.data, image::ExtendedColorType::Rgb8))];
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let image = turbojpeg::Image {
+                pixels: &pattern.data[..],
+                width: width as usize,
+                pitch: width as usize * 3,
+                height: height as usize,
+                format: turbojpeg::PixelFormat::RGB,
+            };
+            jpegs.push((
+                "4:2:0",
+                turbojpeg::compress(image, 90, turbojpeg::Subsamp::Sub2x2).unwrap().to_vec(),
+            ));
+        }
+        jpegs
+    }
+
+    /// Bounds on the mean |difference| (levels of 255) between a DCT-domain decode at 1/d and the full decode
+    /// box-downscaled, 1.5x to 2x what was measured on the 645 x 323 pattern (in brackets, over d = 1..8):
+    /// - luma, every decoder and sampling: 1.0 (0.01..0.53); between the two decoders: 1.0 (0.02..0.64).
+    ///   A wrong scale, a shifted row or swapped channels give tens of levels.
+    /// - RGB, libjpeg-turbo: 3.5 (4:4:4 0.01..0.42, 4:2:0 0.16..2.36: its chroma upsampling differs from
+    ///   zune-jpeg's in the full decode).
+    /// - RGB, jpeg-decoder: 4:4:4 1.5 (0.04..0.85). 4:2:0 by d: 0.5, 4.5, 10, 26 (0.15, 2.8, 6.7, 17.1):
+    ///   it decodes 4:2:0 chroma at the luma's scale and upsamples it 2x, so colour is half the output's
+    ///   resolution (libjpeg-turbo IDCT-scales chroma to full output resolution); the blue 3 px checker at
+    ///   1/8 is the worst case for that.
+    fn rgb_bound(backend: JpegBackend, sampling: &str, denominator: u32) -> f64 {
+        match (backend, sampling, denominator) {
+            (JpegBackend::LibjpegTurbo, _, _) => 3.5,
+            (JpegBackend::JpegDecoder, "4:4:4", _) => 1.5,
+            (JpegBackend::JpegDecoder, _, 1) => 0.5,
+            (JpegBackend::JpegDecoder, _, 2) => 4.5,
+            (JpegBackend::JpegDecoder, _, 4) => 10.0,
+            (JpegBackend::JpegDecoder, _, _) => 26.0,
+        }
+    }
+    const LUMA_MEAN_ABS: f64 = 1.0;
+
+    #[test]
+    fn scaled_jpeg_matches_box_downscaled_full_decode() {
+        let (width, height) = (645, 323);
+        let pattern = test_pattern(width, height);
+        for (sampling, jpeg) in test_jpegs(&pattern) {
+            let full = decode_rgb8(&compressed("jpeg", &jpeg)).unwrap();
+            for denominator in JPEG_SCALE_DENOMINATORS {
+                let case = format!("{sampling} 1/{denominator}");
+                let expected_size = (width.div_ceil(denominator), height.div_ceil(denominator));
+                let reference = box_downscale(&full, denominator).unwrap();
+                let mut decoded = Vec::new();
+                for backend in JPEG_BACKENDS.iter().copied() {
+                    let image = decode_jpeg_with(backend, &jpeg, denominator).unwrap();
+                    assert_eq!((image.width, image.height), expected_size, "{backend:?} {case}");
+                    assert_eq!(image.data.len(), image.width as usize * image.height as usize * 3);
+                    let luma = luma_mean_abs_diff(&image, &reference);
+                    assert!(luma <= LUMA_MEAN_ABS, "{backend:?} {case}: luma mean |diff| {luma}");
+                    let rgb = mean_abs_diff(&image, &reference);
+                    let bound = rgb_bound(backend, sampling, denominator);
+                    assert!(rgb <= bound, "{backend:?} {case}: RGB mean |diff| {rgb} > {bound}");
+                    decoded.push(image);
+                }
+                for other in &decoded[1..] {
+                    let luma = luma_mean_abs_diff(&decoded[0], other);
+                    assert!(luma <= LUMA_MEAN_ABS, "{case}: the decoders' luma differs by {luma}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn scaled_decode_picks_the_scale_and_the_decoder() {
+        let (width, height) = (645, 323);
+        let jpeg =
+            encode_jpeg(width, height, &test_pattern(width, height).data, image::ExtendedColorType::Rgb8);
+        let expected_decoder = if cfg!(target_arch = "wasm32") { "jpeg-decoder" } else { "libjpeg-turbo" };
+        for (wanted, denominator, size) in [
+            (0, 8, (81, 41)),
+            (81, 8, (81, 41)),
+            (82, 4, (162, 81)),
+            (323, 2, (323, 162)),
+            (400, 1, (645, 323)),
+        ] {
+            let scaled = decode_rgb8_scaled(&compressed("jpeg", &jpeg), wanted).unwrap();
+            assert_eq!(scaled.denominator, denominator, "wanted {wanted}");
+            assert_eq!((scaled.image.width, scaled.image.height), size, "wanted {wanted}");
+            assert_eq!(scaled.decoder, expected_decoder);
+        }
+        let pano = Panorama::Compressed { format: "jpeg".into(), data: jpeg.clone(), width, height };
+        let from_pano = pano.to_rgb8_scaled(100).unwrap();
+        assert_eq!((from_pano.denominator, from_pano.image.width, from_pano.image.height), (4, 162, 81));
+        let raw = Panorama::Raw(test_pattern(width, height)).to_rgb8_scaled(100).unwrap();
+        assert_eq!((raw.denominator, raw.decoder), (4, "raw"));
+        assert_eq!(raw.image, box_downscale(&test_pattern(width, height), 4).unwrap());
+    }
+
+    /// jpeg-decoder's scale choice looks at either axis; under 5 px a side it can pick a finer scale, which
+    /// the decode corrects (full decode + box filter), so every size stays ceil(side / d).
+    #[test]
+    fn tiny_jpegs_keep_the_scaled_size() {
+        for (width, height) in [(1, 1), (3, 2), (4, 4), (2, 9), (9, 2), (5, 3), (17, 1)] {
+            let jpeg = encode_jpeg(
+                width,
+                height,
+                &test_pattern(width.max(2), height.max(2)).data[..(width * height * 3) as usize],
+                image::ExtendedColorType::Rgb8,
+            );
+            for backend in JPEG_BACKENDS.iter().copied() {
+                for denominator in JPEG_SCALE_DENOMINATORS {
+                    let image = decode_jpeg_with(backend, &jpeg, denominator).unwrap();
+                    let expected = (width.div_ceil(denominator), height.div_ceil(denominator));
+                    assert_eq!(
+                        (image.width, image.height),
+                        expected,
+                        "{backend:?} {width} x {height} 1/{denominator}"
+                    );
+                    assert_eq!(image.data.len(), (expected.0 * expected.1 * 3) as usize);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn grey_jpeg_scales_to_rgb() {
+        let (width, height) = (100, 60);
+        let grey: Vec<u8> = (0..width * height).map(|i| (i % width * 255 / (width - 1)) as u8).collect();
+        let jpeg = encode_jpeg(width, height, &grey, image::ExtendedColorType::L8);
+        for backend in JPEG_BACKENDS.iter().copied() {
+            let image = decode_jpeg_with(backend, &jpeg, 4).unwrap();
+            assert_eq!((image.width, image.height), (25, 15), "{backend:?}");
+            assert!(image.data.chunks_exact(3).all(|p| p[0] == p[1] && p[1] == p[2]), "{backend:?}");
+            // Left to right dark to bright, as the gradient.
+            let row = &image.data[..25 * 3];
+            assert!(row[0] < 30 && row[24 * 3] > 225, "{backend:?}: {} .. {}", row[0], row[24 * 3]);
+        }
+    }
+
+    /// libjpeg-turbo decodes CMYK only to CMYK, so the scaled path falls back to jpeg-decoder. The JPEG
+    /// is written by libjpeg-turbo from Adobe-style (inverted, 255 = no ink) CMYK: red, then white.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn cmyk_jpeg_falls_back_and_converts() {
+        let (width, height) = (32usize, 16usize);
+        let pixels: Vec<u8> = (0..width * height)
+            .flat_map(|i| if i % width < width / 2 { [255, 0, 0, 255] } else { [255, 255, 255, 255] })
+            .collect();
+        let image = turbojpeg::Image {
+            pixels: &pixels[..],
+            width,
+            pitch: width * 4,
+            height,
+            format: turbojpeg::PixelFormat::CMYK,
+        };
+        let jpeg = turbojpeg::compress(image, 95, turbojpeg::Subsamp::None).unwrap().to_vec();
+        assert!(decode_jpeg_with(JpegBackend::LibjpegTurbo, &jpeg, 2).is_err());
+        let scaled = decode_rgb8_scaled(&compressed("jpeg", &jpeg), 16).unwrap();
+        assert_eq!((scaled.decoder, scaled.image.width, scaled.image.height), ("jpeg-decoder", 16, 8));
+        let near = |p: &[u8], rgb: [u8; 3]| p.iter().zip(rgb).all(|(&a, b)| a.abs_diff(b) <= 8);
+        let row = &scaled.image.data[4 * 16 * 3..5 * 16 * 3];
+        assert!(near(&row[..3], [255, 0, 0]), "{:?}", &row[..3]);
+        assert!(near(&row[15 * 3..], [255, 255, 255]), "{:?}", &row[15 * 3..]);
+    }
+
+    #[test]
+    fn corrupt_jpeg_is_an_error() {
+        let (width, height) = (64, 48);
+        let jpeg =
+            encode_jpeg(width, height, &test_pattern(width, height).data, image::ExtendedColorType::Rgb8);
+        let header_only = &jpeg[..jpeg.len() / 8];
+        let half = &jpeg[..jpeg.len() / 2];
+        let mut garbage = jpeg[..200.min(jpeg.len())].to_vec();
+        garbage.extend((0..4000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8));
+        for bytes in [header_only, half, &garbage[..], &[0xff, 0xd8][..], &[0xff, 0xd8, 0xff, 0xd9][..]] {
+            for backend in JPEG_BACKENDS.iter().copied() {
+                for denominator in JPEG_SCALE_DENOMINATORS {
+                    assert!(
+                        decode_jpeg_with(backend, bytes, denominator).is_err(),
+                        "{backend:?} {}",
+                        bytes.len()
+                    );
+                }
+            }
+        }
+        // Whole-image errors name each decoder's reason.
+        let Err(Error::ImageDecode { reason, .. }) = decode_rgb8_scaled(&compressed("jpeg", &garbage), 10)
+        else {
+            panic!("garbage scan data decoded")
+        };
+        assert!(reason.starts_with("libjpeg-turbo: ") || cfg!(target_arch = "wasm32"), "{reason}");
+        assert!(reason.contains("; jpeg-decoder: ") && reason.contains("; image: "), "{reason}");
+        assert!(decode_rgb8_scaled(&compressed("jpeg", header_only), 10).is_err());
+        assert!(decode_rgb8_scaled(&compressed("jpeg", &[0xff, 0xd8, 0xff, 0xd9]), 10).is_err());
+        // Cut inside the scan, both DCT decoders refuse it; zune-jpeg (`decode_rgb8`, as before scaled
+        // decoding) pads the missing rows, and the scaled decode falls back to it, saying so.
+        assert!(decode_rgb8(&compressed("jpeg", half)).is_ok());
+        assert_eq!(decode_rgb8_scaled(&compressed("jpeg", half), 10).unwrap().decoder, "image");
+        assert!(matches!(
+            decode_jpeg_with(JpegBackend::JpegDecoder, &jpeg, 3),
+            Err(Error::InvalidValue { .. })
+        ));
+    }
+
+    #[test]
+    fn absurd_jpeg_size_is_refused_before_decoding() {
+        // SOI, then SOF0 of 60000 x 60000 (over MAX_SIDE), nothing else.
+        let data = [0xff, 0xd8, 0xff, 0xc0, 0x00, 0x11, 0x08, 0xea, 0x60, 0xea, 0x60, 0x03];
+        let refused =
+            |r: Result<_>| matches!(r, Err(Error::InvalidValue { what, .. }) if what.contains("image size"));
+        assert!(refused(decode_rgb8_scaled(&compressed("jpeg", &data), 800).map(|_| ())));
+        for backend in JPEG_BACKENDS.iter().copied() {
+            assert!(refused(decode_jpeg_with(backend, &data, 8).map(|_| ())));
+        }
+    }
+
+    #[test]
+    fn png_scales_through_the_box_filter() {
+        let (width, height) = (101, 50);
+        let pattern = test_pattern(width, height);
+        let mut png = Vec::new();
+        image::codecs::png::PngEncoder::new(&mut png)
+            .write_image(&pattern.data, width, height, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        let scaled = decode_rgb8_scaled(&compressed("png", &png), 27).unwrap();
+        assert_eq!((scaled.denominator, scaled.decoder), (2, "image"));
+        assert_eq!((scaled.image.width, scaled.image.height), (51, 25));
+        assert_eq!(scaled.image, box_downscale(&pattern, 2).unwrap());
+        let full = decode_rgb8_scaled(&compressed("png", &png), 1000).unwrap();
+        assert_eq!((full.denominator, full.image), (1, pattern));
     }
 }

@@ -6,8 +6,8 @@ use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 
 use humanoidpano::Isometry3;
-use humanoidpano::calib::deskew::deskew;
 use humanoidpano::calib::{CalibFrame, perturb};
+use humanoidpano::deskew::{POSE_BUCKET_NS, deskew};
 use humanoidpano::image::RgbImage;
 
 use crate::world::World;
@@ -29,7 +29,7 @@ pub fn world_frames(
         let pano = world.render_panorama(k, width);
         let rgb = RgbImage::from_raw(pano.equirect.width, pano.equirect.height, pano.rgb)?;
         let scan = world.lidar_scan(k).scan;
-        let points = deskew(&scan, stamp, &|ns| world.odom_from_lidar(ns), 1_000_000);
+        let points = deskew(&scan, stamp, &|ns| world.odom_from_lidar(ns), POSE_BUCKET_NS);
         frames.push(CalibFrame::new(stamp, &rgb, points));
         truths.push(world.pano_from_lidar(stamp));
     }

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::colormap::{class_colour, error_colour};
 use crate::context::ViewerContext;
+use crate::sda::layer_to_show;
 use crate::view_frame::ViewFrame;
 use crate::{ViewerPlugin, serde_settings};
 
@@ -99,7 +100,8 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
     out.panels.push(panel(
         PanelKind::Predicted,
         &pred,
-        "no prediction in this frame (`hpano infer FILE --weights W --out OUT.mcap` writes one; open OUT.mcap)",
+        "no prediction in this frame (`hpano view FILE --weights W` predicts live in a recording without \
+         predictions; `hpano infer FILE --weights W --out OUT.mcap` records them)",
     ));
     out.panels.push(panel(PanelKind::GroundTruth, &gt, "no ground truth in this frame"));
     if settings.show_error {
@@ -129,6 +131,41 @@ pub fn prepare(frame: &ViewFrame, settings: &BevSettings) -> BevDrawables {
     }
     out.legend = (0..=255u8).filter(|&k| present[k as usize]).collect();
     out
+}
+
+/// The cell to select when a recording opens, so that the panorama and sphere views show an SDA trace
+/// without a click. On the picking grid (the prediction's, else the ground truth's; see [`prepare`]): the
+/// robot's cell (the one under the `bev` origin, conventions.md's BEV grid) when the default SDA layer (the
+/// last) traced it, else the traced cell whose centre is nearest the robot (ties: trace order), else the
+/// robot's cell. Without a BEV map, the first traced cell. `None` with neither a map nor a traced query.
+pub fn initial_cell(frame: &ViewFrame) -> Option<(u32, u32)> {
+    let f = &frame.frame;
+    let traced: Vec<(u32, u32)> = f
+        .sda
+        .as_ref()
+        .and_then(|trace| {
+            let layer = layer_to_show(trace, None)?;
+            Some(trace.queries.iter().filter(|q| q.layer == layer).map(|q| (q.row, q.col)).collect())
+        })
+        .unwrap_or_default();
+    let Some(grid) = f.bev_pred.as_ref().or(f.bev_gt.as_ref()).filter(|m| m.rows > 0 && m.cols > 0) else {
+        return traced.first().copied();
+    };
+    let robot = grid.cell_of(0.0, 0.0);
+    if robot.is_some_and(|cell| traced.contains(&cell)) {
+        return robot;
+    }
+    // Twice the cell centre's offset from the origin, in cells: (R - 2r - 1, C - 2c - 1); exact in integers.
+    let distance2 = |(r, c): (u32, u32)| {
+        let dr = grid.rows as i64 - 2 * r as i64 - 1;
+        let dc = grid.cols as i64 - 2 * c as i64 - 1;
+        dr * dr + dc * dc
+    };
+    traced
+        .into_iter()
+        .filter(|&(r, c)| r < grid.rows && c < grid.cols)
+        .min_by_key(|&cell| distance2(cell))
+        .or(robot)
 }
 
 /// The cell (row, col) under `pos` in a panel drawn in `rect`.
@@ -403,6 +440,63 @@ mod tests {
         assert!(d.panels[0].note.as_deref().unwrap().contains("malformed"));
         let empty = prepare(&frame_with(&[], None), &BevSettings::default());
         assert_eq!(empty.rows, 0);
+    }
+
+    fn traced(cells: &[(u32, u32, u32)]) -> recording::msgs::SdaTrace {
+        let queries = cells
+            .iter()
+            .map(|&(layer, row, col)| recording::msgs::SdaQuery { layer, row, col, ..Default::default() })
+            .collect();
+        recording::msgs::SdaTrace { num_layers: 2, queries, ..Default::default() }
+    }
+
+    fn grid(rows: u32, cols: u32) -> BevMap {
+        let labels = vec![0; (rows * cols) as usize];
+        BevMap { rows, cols, resolution_m: 0.5, labels, ..Default::default() }
+    }
+
+    #[test]
+    fn initial_cell_is_the_robots_without_a_trace() {
+        let mut frame = frame_with(&[], None);
+        assert_eq!(initial_cell(&frame), None, "no map, no trace");
+        // Even sides: the origin is a cell corner; the cell below-right of it holds (0, 0).
+        frame.frame.bev_gt = Some(grid(4, 4));
+        assert_eq!(initial_cell(&frame), Some((2, 2)));
+        // The prediction's grid is the picking grid; odd sides put the origin in the middle cell.
+        frame.frame.bev_pred = Some(grid(5, 3));
+        assert_eq!(initial_cell(&frame), Some((2, 1)));
+        frame.frame.sda = Some(traced(&[]));
+        assert_eq!(initial_cell(&frame), Some((2, 1)), "a trace without queries");
+    }
+
+    #[test]
+    fn initial_cell_prefers_a_traced_cell_near_the_robot() {
+        let mut frame = frame_with(&[], None);
+        frame.frame.bev_pred = Some(grid(4, 4));
+        // The robot's cell traced: chosen, though (1, 1) is as near the origin and comes first.
+        frame.frame.sda = Some(traced(&[(1, 1, 1), (1, 2, 2), (1, 0, 0)]));
+        assert_eq!(initial_cell(&frame), Some((2, 2)));
+        // Not traced: the nearest traced centre. Doubled offsets (3, 3), (-3, 1), (1, -1): squares 18, 10, 2.
+        frame.frame.sda = Some(traced(&[(1, 0, 0), (1, 3, 1), (1, 1, 2)]));
+        assert_eq!(initial_cell(&frame), Some((1, 2)));
+        // Ties go to trace order.
+        frame.frame.sda = Some(traced(&[(1, 3, 3), (1, 0, 0)]));
+        assert_eq!(initial_cell(&frame), Some((3, 3)));
+        // Only the shown (last) layer counts: layer 0's robot cell is not drawn by default.
+        frame.frame.sda = Some(traced(&[(0, 2, 2), (1, 0, 3)]));
+        assert_eq!(initial_cell(&frame), Some((0, 3)));
+        // Queries off the grid cannot be selected: the robot's cell instead.
+        frame.frame.sda = Some(traced(&[(1, 9, 0)]));
+        assert_eq!(initial_cell(&frame), Some((2, 2)));
+    }
+
+    #[test]
+    fn initial_cell_without_a_map_is_the_first_traced_query() {
+        let mut frame = frame_with(&[], None);
+        frame.frame.sda = Some(traced(&[(0, 7, 7), (1, 3, 4), (1, 1, 1)]));
+        assert_eq!(initial_cell(&frame), Some((3, 4)));
+        frame.frame.bev_gt = Some(grid(0, 0));
+        assert_eq!(initial_cell(&frame), Some((3, 4)), "an empty grid is no grid");
     }
 
     #[test]

@@ -51,6 +51,14 @@ impl PanoMapping {
         (p.x.rem_euclid(self.size.x), p.y)
     }
 
+    /// The panorama's whole width in physical pixels at zoom 1 (fitted in the rect) and as shown.
+    pub fn need(&self, pixels_per_point: f32) -> crate::texture::PanoNeed {
+        let fit = (self.rect.width() / self.size.x).min(self.rect.height() / self.size.y).max(1e-6);
+        let px =
+            |scale: f32| (self.size.x * scale * pixels_per_point).round().clamp(1.0, u32::MAX as f32) as u32;
+        crate::texture::PanoNeed { fit_px: px(fit), shown_px: px(self.scale.max(fit)) }
+    }
+
     /// The copies k (u + k W) that intersect the view.
     pub fn copies(&self) -> std::ops::RangeInclusive<i32> {
         let half = self.rect.width() / self.scale / 2.0;
@@ -89,8 +97,10 @@ pub fn interact(ui: &Ui, response: &Response, pano_size: [u32; 2], view: &mut Pa
     }
 }
 
-/// Paints the dark backdrop and the image once per wrap copy in view (a grey placeholder without a texture).
+/// Paints the dark backdrop and the image once per wrap copy in view (a grey placeholder without a texture),
+/// and notes how many physical pixels wide the view shows the panorama (the app decodes at that size).
 pub fn paint_image(painter: &Painter, mapping: &PanoMapping, texture: Option<&TextureHandle>) {
+    crate::texture::note_pano_need(painter.ctx(), mapping.need(painter.ctx().pixels_per_point()));
     painter.rect_filled(mapping.rect, 0.0, Color32::from_gray(20));
     for k in mapping.copies() {
         let offset = k as f32 * mapping.size.x;
@@ -152,5 +162,18 @@ mod tests {
         assert!((u - 350.0).abs() < 1e-3, "left of the seam is the last columns");
         let back = m.to_screen(350.0 - 400.0, 100.0);
         assert!((back.x - 50.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_need_is_the_whole_width_in_physical_pixels() {
+        // An 800 x 500 point panel on a 5760 x 2880 panorama: fitted by width, 800 points = 1600 px at 2x.
+        let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(800.0, 500.0));
+        let fitted = PanoMapping::new(rect, [5760, 2880], &PanoView::default());
+        assert_eq!(fitted.need(2.0), crate::texture::PanoNeed { fit_px: 1600, shown_px: 1600 });
+        // Zoomed 4x: the visible part is shown at 4x the fitted size; a tall panel fits by height.
+        let zoomed = PanoMapping::new(rect, [5760, 2880], &PanoView { zoom: 4.0, centre: [0.5, 0.5] });
+        assert_eq!(zoomed.need(1.0), crate::texture::PanoNeed { fit_px: 800, shown_px: 3200 });
+        let tall = Rect::from_min_size(pos2(0.0, 0.0), vec2(800.0, 200.0));
+        assert_eq!(PanoMapping::new(tall, [5760, 2880], &PanoView::default()).need(1.0).fit_px, 400);
     }
 }

@@ -7,7 +7,7 @@ use humanoidpano::projection::{ProjectedPoint, ProjectionOptions, Projector, ras
 use humanoidpano::{Equirect, image::DepthImage};
 use serde::{Deserialize, Serialize};
 
-use crate::colormap::{legend, turbo_range};
+use crate::colormap::{AUTO_SCALE_QUANTILES, ScaleSource, legend, percentile_range, turbo_range};
 use crate::context::{HoveredPoint, ViewerContext};
 use crate::pano_view;
 pub use crate::pano_view::{PanoMapping, PanoView};
@@ -32,14 +32,21 @@ pub struct PanoramaSettings {
     /// Square side, screen points.
     pub point_size: f32,
     pub opacity: f32,
+    /// Range limits, metres: points outside are not drawn; with `auto_range` off they are the colour scale too.
     pub min_range_m: f32,
     pub max_range_m: f32,
+    /// Colour scale from the 2nd to the 98th percentile of the drawn points' values (range or intensity) of
+    /// this frame, instead of the range limits (range) or the full span (intensity).
+    pub auto_range: bool,
     /// Hide points behind nearer ones (a z-buffer at 1/`occlusion_cell_px` of the panorama's resolution).
     pub occlusion: bool,
     pub occlusion_cell_px: u32,
     pub show_sda: bool,
     /// SDA layer to draw (`None`: the last).
     pub sda_layer: Option<u32>,
+    /// Project the scan de-skewed to the panorama stamp (with the recording's odometry) when the frame has
+    /// it, rather than as recorded.
+    pub deskew: bool,
 }
 
 impl Default for PanoramaSettings {
@@ -51,10 +58,12 @@ impl Default for PanoramaSettings {
             opacity: 0.9,
             min_range_m: humanoidpano::palette::RANGE_LIMITS_M.0,
             max_range_m: humanoidpano::palette::RANGE_LIMITS_M.1,
+            auto_range: true,
             occlusion: true,
             occlusion_cell_px: 4,
             show_sda: true,
             sda_layer: None,
+            deskew: true,
         }
     }
 }
@@ -77,13 +86,18 @@ pub struct PanoPoint {
 pub struct PanoramaDrawables {
     pub pano_size: [u32; 2],
     pub points: Vec<PanoPoint>,
-    /// Colour scale ends (metres or intensity units) and its label.
+    /// Colour scale ends (metres or intensity units) and where they come from.
     pub color_range: (f32, f32),
+    pub color_scale: ScaleSource,
     pub scan_points: usize,
     pub outside_range: usize,
     pub occluded: usize,
     /// Why there are no points, when there are none to show.
     pub points_note: Option<String>,
+    /// Whether the frame has its scan de-skewed to the panorama stamp (it has odometry), and whether the
+    /// projected points are that de-skewed scan.
+    pub deskew_available: bool,
+    pub deskewed: bool,
     /// Every traced query of the shown layer (the UI picks the selected cell's), or why there are none.
     pub sda: ShownQueries,
 }
@@ -115,7 +129,7 @@ pub fn prepare(frame: &ViewFrame, settings: &PanoramaSettings) -> PanoramaDrawab
             match Projector::new(equirect, pano_from_lidar, options) {
                 Err(err) => out.points_note = Some(format!("projection: {err}")),
                 Ok(projector) => {
-                    let projected = projector.project(&scan.points);
+                    let projected = projector.project(shown_scan_points(frame, settings, &mut out));
                     project_points(&mut out, &projected, equirect, settings);
                 }
             }
@@ -123,6 +137,29 @@ pub fn prepare(frame: &ViewFrame, settings: &PanoramaSettings) -> PanoramaDrawab
     }
     out.sda = shown_queries(frame.frame.sda.as_ref(), settings.sda_layer, frame.pano_size);
     out
+}
+
+/// The scan points to project: de-skewed when `settings.deskew` and the frame has them (one per recorded
+/// point, so that indices still name the recorded points), else as recorded. Notes which in `out`.
+fn shown_scan_points<'a>(
+    frame: &'a ViewFrame,
+    settings: &PanoramaSettings,
+    out: &mut PanoramaDrawables,
+) -> &'a [humanoidpano::LidarPoint] {
+    let recorded = frame.frame.scan.as_ref().map_or(&[][..], |scan| &scan.points[..]);
+    let deskewed = frame
+        .deskewed_points
+        .as_deref()
+        .filter(|points| points.len() == recorded.len())
+        .map(|points| &points[..]);
+    out.deskew_available = deskewed.is_some();
+    match deskewed.filter(|_| settings.deskew) {
+        Some(points) => {
+            out.deskewed = true;
+            points
+        }
+        None => recorded,
+    }
 }
 
 fn project_points(
@@ -149,17 +186,7 @@ fn project_points(
         // Keep points within 5 % (+ 10 cm) of the nearest range in their cell: the surface itself.
         d.depth_m.get(row * d.width as usize + col).is_some_and(|&z| z > 0.0 && p.range_m > z * 1.05 + 0.1)
     };
-    let (lo, hi) = match settings.color_by {
-        ColorBy::Range => (settings.min_range_m, settings.max_range_m),
-        ColorBy::Intensity => {
-            projected.iter().filter(|p| p.visible).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p.intensity), hi.max(p.intensity))
-            })
-        }
-    };
-    let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
-    out.color_range = (lo, hi);
-    let alpha = settings.opacity.clamp(0.0, 1.0);
+    let mut drawn = Vec::with_capacity(visible);
     for (k, p) in projected.iter().enumerate() {
         if !p.visible {
             continue;
@@ -168,21 +195,45 @@ fn project_points(
             out.occluded += 1;
             continue;
         }
-        let value = match settings.color_by {
-            ColorBy::Range => p.range_m,
-            ColorBy::Intensity => p.intensity,
-        };
-        out.points.push(PanoPoint {
+        drawn.push((k, p));
+    }
+    let value = |p: &ProjectedPoint| match settings.color_by {
+        ColorBy::Range => p.range_m,
+        ColorBy::Intensity => p.intensity,
+    };
+    let ((lo, hi), source) = color_scale(drawn.iter().map(|(_, p)| value(p)), settings);
+    (out.color_range, out.color_scale) = ((lo, hi), source);
+    let alpha = settings.opacity.clamp(0.0, 1.0);
+    out.points = drawn
+        .into_iter()
+        .map(|(k, p)| PanoPoint {
             u: p.u,
             v: p.v,
             range_m: p.range_m,
             intensity: p.intensity,
             scan_index: k as u32,
-            color: turbo_range(value, lo, hi).gamma_multiply(alpha),
-        });
-    }
+            color: turbo_range(value(p), lo, hi).gamma_multiply(alpha),
+        })
+        .collect();
     if out.points.is_empty() {
         out.points_note = Some(format!("none of {} points fall in the range limits", projected.len()));
+    }
+}
+
+/// The colour scale of the drawn points' `values` (range or intensity, as `settings.color_by` says): their
+/// 2nd-98th percentile with `auto_range`, else the range limits (range) or their span (intensity).
+fn color_scale(values: impl Iterator<Item = f32>, settings: &PanoramaSettings) -> ((f32, f32), ScaleSource) {
+    let (q_lo, q_hi) = AUTO_SCALE_QUANTILES;
+    let limits = ((settings.min_range_m, settings.max_range_m), ScaleSource::RangeLimits);
+    let found = match (settings.auto_range, settings.color_by) {
+        (true, _) => percentile_range(values, q_lo, q_hi).map(|r| (r, ScaleSource::Percentiles)),
+        (false, ColorBy::Intensity) => percentile_range(values, 0.0, 1.0).map(|r| (r, ScaleSource::Span)),
+        (false, ColorBy::Range) => Some(limits),
+    };
+    match (found, settings.color_by) {
+        (Some(scale), _) => scale,
+        (None, ColorBy::Range) => limits,
+        (None, ColorBy::Intensity) => ((0.0, 1.0), ScaleSource::Span),
     }
 }
 
@@ -206,6 +257,9 @@ impl PanoramaPlugin {
     }
 
     fn controls(&mut self, ui: &mut Ui) {
+        // From the last prepared frame: the controls are drawn before this frame's drawables.
+        let deskew_available =
+            self.cache.as_ref().is_none_or(|(_, _, d)| d.deskew_available || d.scan_points == 0);
         let s = &mut self.settings;
         ui.horizontal_wrapped(|ui| {
             ui.checkbox(&mut s.show_points, "LiDAR");
@@ -234,7 +288,12 @@ impl PanoramaPlugin {
                     .prefix("to ")
                     .suffix(" m"),
             );
+            ui.checkbox(&mut s.auto_range, "auto colours").on_hover_text(
+                "colour scale from the 2nd to the 98th percentile of this frame's drawn points; off: the range \
+                 limits (range) or the full span (intensity). The range limits always decide which points are drawn",
+            );
             ui.checkbox(&mut s.occlusion, "occlusion");
+            deskew_checkbox(ui, &mut s.deskew, deskew_available);
             ui.checkbox(&mut s.show_sda, "SDA");
             if ui.button("reset view").clicked() {
                 self.view = PanoView::default();
@@ -306,6 +365,22 @@ impl ViewerPlugin for PanoramaPlugin {
     }
 }
 
+/// The de-skew toggle; greyed, with the reason, when the frame has a scan but no odometry to de-skew it.
+fn deskew_checkbox(ui: &mut Ui, deskew: &mut bool, available: bool) {
+    const WHAT: &str = "Show every LiDAR point as seen from where the LiDAR was at the panorama's time, using \
+                        the recording's odometry (/tf, odom -> the panorama's frame): a scan takes 100 ms, so \
+                        while the robot walks the raw overlay smears and reads as a miscalibration. Off: the \
+                        points as recorded, each from where the LiDAR was when it fired.";
+    ui.add_enabled(available, egui::Checkbox::new(deskew, "de-skew"))
+        .on_hover_text(WHAT)
+        .on_disabled_hover_text(format!(
+            "{WHAT}\nThis frame has no odometry (no odom frame in /tf): points as recorded."
+        ));
+    if !available {
+        ui.weak("no odometry");
+    }
+}
+
 /// The line above the image: the colour legend and point counts (or why there are none), the SDA note.
 fn status_line(ui: &mut Ui, settings: &PanoramaSettings, drawables: &PanoramaDrawables) {
     ui.horizontal_wrapped(|ui| {
@@ -320,6 +395,7 @@ fn status_line(ui: &mut Ui, settings: &PanoramaSettings, drawables: &PanoramaDra
                         ColorBy::Intensity => ("intensity", ""),
                     };
                     legend(ui, label, drawables.color_range.0, drawables.color_range.1, unit);
+                    ui.label(drawables.color_scale.label());
                     ui.label(format!(
                         "{} of {} points ({} occluded, {} outside range)",
                         drawables.points.len(),
@@ -352,14 +428,21 @@ fn hover_readout(
     let lat = equirect.v_to_lat(v as f64).to_degrees();
     let mut readout = format!("pixel ({u:.1}, {v:.1})  lon {lon:.2}°  lat {lat:.2}°");
     let scan = frame.frame.scan.as_ref();
+    // The drawn point's own coordinates: de-skewed to the panorama stamp when the view projects those.
+    let points = match (&frame.deskewed_points, drawables.deskewed) {
+        (Some(deskewed), true) => Some(&deskewed[..]),
+        _ => scan.map(|s| &s.points[..]),
+    };
     let Some((p, lidar)) = nearest_point(&drawables.points, mapping, pos)
         .filter(|&(_, dist)| settings.show_points && dist <= settings.point_size.max(6.0))
-        .and_then(|(p, _)| Some((p, scan?.points.get(p.scan_index as usize)?)))
+        .and_then(|(p, _)| Some((p, points?.get(p.scan_index as usize)?)))
     else {
         return (readout, None);
     };
     let xyz = lidar.position;
     let frame_id = scan.map_or("", |s| s.frame_id.as_str());
+    let frame_id =
+        if drawables.deskewed { format!("{frame_id} at the panorama stamp") } else { frame_id.into() };
     readout.push_str(&format!(
         "\npoint #{}: range {:.2} m, xyz ({:.2}, {:.2}, {:.2}) in {frame_id}, intensity {:.0}",
         p.scan_index, p.range_m, xyz.x, xyz.y, xyz.z, p.intensity
@@ -464,6 +547,29 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn deskew_setting_picks_the_deskewed_or_the_recorded_points() {
+        // Recorded 2 m ahead; de-skewed (as if the robot had moved) 3 m to the left.
+        let mut frame = frame_with(&[[2.0, 0.0, 0.0]], Some(Isometry3::IDENTITY));
+        let moved = LidarPoint { position: Vec3::new(0.0, 3.0, 0.0), intensity: 0.0, time_offset_ns: 0 };
+        frame.deskewed_points = Some(std::sync::Arc::new(vec![moved]));
+        let on = prepare(&frame, &PanoramaSettings::default());
+        assert!(PanoramaSettings::default().deskew, "on by default");
+        assert!(on.deskew_available && on.deskewed);
+        assert_eq!((on.points[0].u, on.points[0].range_m, on.points[0].scan_index), (16.0, 3.0, 0));
+        let off = prepare(&frame, &PanoramaSettings { deskew: false, ..Default::default() });
+        assert!(off.deskew_available && !off.deskewed);
+        assert_eq!((off.points[0].u, off.points[0].range_m), (32.0, 2.0));
+
+        // Without odometry (or with a de-skewed scan that does not match the recorded one): as recorded.
+        for deskewed_points in [None, Some(std::sync::Arc::new(Vec::new()))] {
+            frame.deskewed_points = deskewed_points;
+            let d = prepare(&frame, &PanoramaSettings::default());
+            assert!(!d.deskew_available && !d.deskewed);
+            assert_eq!(d.points[0].range_m, 2.0);
+        }
+    }
+
+    #[test]
     fn occlusion_hides_points_behind_nearer_ones() {
         let frame =
             frame_with(&[[2.0, 0.0, 0.0], [6.0, 0.0, 0.0], [0.0, 4.0, 0.0]], Some(Isometry3::IDENTITY));
@@ -487,10 +593,86 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn intensity_colouring_uses_the_scan_span() {
+    fn intensity_colouring_uses_the_percentiles_or_the_scan_span() {
         let frame =
             frame_with(&[[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, -2.0, 0.0]], Some(Isometry3::IDENTITY));
+        let span = PanoramaSettings { color_by: ColorBy::Intensity, auto_range: false, ..Default::default() };
+        let d = prepare(&frame, &span);
+        assert_eq!((d.color_range, d.color_scale), ((0.0, 20.0), ScaleSource::Span));
+        // Intensities 0, 10, 20: the 2nd and 98th percentiles sit 0.04 of the way into each end gap.
         let d = prepare(&frame, &PanoramaSettings { color_by: ColorBy::Intensity, ..Default::default() });
-        assert_eq!(d.color_range, (0.0, 20.0));
+        assert_eq!(d.color_scale, ScaleSource::Percentiles);
+        assert_close(d.color_range, (0.4, 19.6));
+    }
+
+    /// Points on the horizon `range_m` away, each at its own azimuth (no two share a pixel).
+    pub(crate) fn ring_at(ranges_m: &[f32]) -> ViewFrame {
+        let points: Vec<[f32; 3]> = ranges_m
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| {
+                let a = std::f32::consts::TAU * k as f32 / ranges_m.len() as f32;
+                [r * a.cos(), r * a.sin(), 0.0]
+            })
+            .collect();
+        frame_with(&points, Some(Isometry3::IDENTITY))
+    }
+
+    fn assert_close(got: (f32, f32), want: (f32, f32)) {
+        assert!((got.0 - want.0).abs() < 1e-5 && (got.1 - want.1).abs() < 1e-5, "{got:?} != {want:?}");
+    }
+
+    #[test]
+    fn auto_range_spans_an_indoor_scan_by_default() {
+        // An indoor scan: 1 to 5 m. The fixed 0.1-20 m scale paints all of it in the blue fifth of turbo.
+        let ranges = [1.0, 2.0, 3.0, 4.0, 5.0];
+        let frame = ring_at(&ranges);
+        let settings = PanoramaSettings { occlusion: false, ..Default::default() };
+        assert!(settings.auto_range, "auto is the default");
+        let d = prepare(&frame, &settings);
+        assert_eq!(d.color_scale, ScaleSource::Percentiles);
+        // Positions 0.08 and 3.92 of the five sorted ranges.
+        assert_close(d.color_range, (1.08, 4.92));
+        let colours: Vec<Color32> = d.points.iter().map(|p| p.color).collect();
+        let alpha = settings.opacity;
+        assert_eq!(
+            colours[0],
+            turbo_range(0.0, 0.0, 1.0).gamma_multiply(alpha),
+            "below the 2nd: the low end"
+        );
+        assert_eq!(
+            colours[4],
+            turbo_range(1.0, 0.0, 1.0).gamma_multiply(alpha),
+            "above the 98th: the high end"
+        );
+        assert_eq!(colours[2], turbo_range(3.0, 1.08, 4.92).gamma_multiply(alpha));
+        // Auto off: the range limits are the scale again.
+        let fixed = prepare(&frame, &PanoramaSettings { auto_range: false, ..settings });
+        assert_eq!((fixed.color_range, fixed.color_scale), ((0.1, 20.0), ScaleSource::RangeLimits));
+        assert_eq!(fixed.points[4].color, turbo_range(5.0, 0.1, 20.0).gamma_multiply(alpha));
+    }
+
+    #[test]
+    fn auto_range_counts_only_the_drawn_points_and_the_limits_still_filter() {
+        // 50 m is beyond max_range_m and 0.05 m under min_range_m: not drawn, not in the scale.
+        let frame = ring_at(&[2.0, 50.0, 3.0, 0.05]);
+        let settings = PanoramaSettings { occlusion: false, ..Default::default() };
+        let d = prepare(&frame, &settings);
+        assert_eq!((d.points.len(), d.outside_range), (2, 2));
+        assert_close(d.color_range, (2.02, 2.98));
+        // Tighter manual limits drop the 3 m point: one point left, a zero-width scale at its range.
+        let d = prepare(&frame, &PanoramaSettings { max_range_m: 2.5, ..settings.clone() });
+        assert_eq!(d.points.len(), 1);
+        assert_eq!((d.color_range, d.color_scale), ((2.0, 2.0), ScaleSource::Percentiles));
+        // Occluded points are not drawn and do not count: the 6 m point hides behind the 2 m one.
+        let hidden =
+            frame_with(&[[2.0, 0.0, 0.0], [6.0, 0.0, 0.0], [0.0, 4.0, 0.0]], Some(Isometry3::IDENTITY));
+        let d = prepare(&hidden, &PanoramaSettings::default());
+        assert_eq!(d.occluded, 1);
+        assert_close(d.color_range, (2.04, 3.96));
+        // Nothing drawn: the limits are reported, and the note says why.
+        let none = prepare(&ring_at(&[50.0]), &settings);
+        assert_eq!((none.color_range, none.color_scale), ((0.1, 20.0), ScaleSource::RangeLimits));
+        assert!(none.points_note.is_some());
     }
 }

@@ -8,9 +8,11 @@ use recording::msgs::{SdaQuery, SdaTrace};
 /// Head colours are the shared palette's (the Rerun export uses the same).
 pub use crate::colormap::head_colour;
 
-/// Why a frame has no SDA drawing: it carries no trace (`hpano infer` writes them).
-pub const NO_TRACE_NOTE: &str =
-    "no SDA trace in this frame (`hpano infer FILE --weights W --out OUT.mcap` writes one; open OUT.mcap)";
+/// Why a frame has no SDA drawing: it carries no trace (`hpano view --weights` traces live, `hpano infer`
+/// writes them).
+pub const NO_TRACE_NOTE: &str = "no SDA trace in this frame (`hpano view FILE --weights W` traces live in a \
+                                 recording without predictions; `hpano infer FILE --weights W --out \
+                                 OUT.mcap` records them)";
 
 /// Radius of a sample's marker, screen points: its area grows with the attention weight.
 pub fn sample_radius(weight: f32) -> f32 {

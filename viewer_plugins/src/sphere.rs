@@ -203,6 +203,9 @@ impl ViewerPlugin for SpherePlugin {
             return;
         };
         let texture = ctx.textures.pano(ui.ctx(), frame);
+        // The sphere shows about half the panorama's width across the view.
+        let px = (2.0 * ui.available_width() * ui.ctx().pixels_per_point()).ceil() as u32;
+        crate::texture::note_pano_need(ui.ctx(), crate::texture::PanoNeed { fit_px: px, shown_px: px });
         let heads = self.drawables(frame).sda.num_heads as usize;
         let s = &mut self.settings;
         if s.heads_shown.len() < heads {

@@ -20,10 +20,12 @@ impl std::fmt::Debug for TextureCache {
 }
 
 impl TextureCache {
-    /// The panorama texture of `frame` (uploaded on first use for this frame stamp).
+    /// The panorama texture of `frame` (uploaded on first use for this frame stamp and decoded width: a
+    /// sharper decode of the same frame replaces it).
     pub fn pano(&mut self, ctx: &egui::Context, frame: &ViewFrame) -> Option<TextureHandle> {
         let image = frame.pano_image.as_ref()?;
-        Some(self.get_or_upload(ctx, "pano", frame.frame.stamp_ns, TextureOptions::LINEAR, || image.clone()))
+        let version = frame.frame.stamp_ns ^ ((frame.texture_width() as u64) << 48);
+        Some(self.get_or_upload(ctx, "pano", version, TextureOptions::LINEAR, || image.clone()))
     }
 
     /// A texture for key `name` at `version`, made by `make` when the version changed. An image larger
@@ -56,6 +58,38 @@ impl TextureCache {
     }
 }
 
+/// How wide the views show the panorama this UI frame, in physical pixels of the whole 360-degree width:
+/// what the app decodes ahead (`fit_px`, at zoom 1) and for the frame on screen (`shown_px`, zoomed in).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PanoNeed {
+    pub fit_px: u32,
+    pub shown_px: u32,
+}
+
+impl PanoNeed {
+    /// The larger of two needs, field by field (several views show the panorama).
+    pub fn max(self, other: PanoNeed) -> PanoNeed {
+        PanoNeed { fit_px: self.fit_px.max(other.fit_px), shown_px: self.shown_px.max(other.shown_px) }
+    }
+}
+
+fn need_id() -> egui::Id {
+    egui::Id::unique("hpano_pano_need")
+}
+
+/// Notes what a view painting the panorama needs this UI frame (the app reads it with [`take_pano_need`]).
+pub fn note_pano_need(ctx: &egui::Context, need: PanoNeed) {
+    ctx.data_mut(|d| {
+        let merged = d.get_temp::<PanoNeed>(need_id()).map_or(need, |old| old.max(need));
+        d.insert_temp(need_id(), merged);
+    });
+}
+
+/// What the views noted since the last call (`None`: no view showed the panorama).
+pub fn take_pano_need(ctx: &egui::Context) -> Option<PanoNeed> {
+    ctx.data_mut(|d| d.remove_temp::<PanoNeed>(need_id()))
+}
+
 #[cfg(test)]
 mod tests {
     use egui::Color32;
@@ -81,5 +115,15 @@ mod tests {
             output.textures_delta.clear();
         }
         assert_eq!(sizes, [[5760, 2880], [1920, 960]]);
+    }
+
+    #[test]
+    fn views_note_the_widest_need_and_the_app_takes_it_once() {
+        let ctx = egui::Context::default();
+        assert_eq!(take_pano_need(&ctx), None);
+        note_pano_need(&ctx, PanoNeed { fit_px: 1600, shown_px: 1600 });
+        note_pano_need(&ctx, PanoNeed { fit_px: 900, shown_px: 7200 });
+        assert_eq!(take_pano_need(&ctx), Some(PanoNeed { fit_px: 1600, shown_px: 7200 }));
+        assert_eq!(take_pano_need(&ctx), None);
     }
 }

@@ -19,21 +19,57 @@ pub struct ViewFrame {
     /// failed to decode (the reason is in [`Self::pano_error`]).
     pub pano_image: Option<Arc<ColorImage>>,
     pub pano_error: Option<String>,
+    /// The scan re-expressed in the LiDAR frame at the panorama stamp with the recording's odometry (`/tf`),
+    /// filled by the app's loader; `None` without a scan, odometry or extrinsic.
+    pub deskewed_points: Option<Arc<Vec<humanoidpano::LidarPoint>>>,
+    /// The JPEG scale the panorama was decoded at (1: full size; 2, 4, 8: that fraction of each side).
+    pub decode_denominator: u32,
 }
 
 impl ViewFrame {
-    /// Decodes the panorama of `frame` and fits it under `max_texture_side` by an integer box filter
-    /// (panoramas above the GPU texture limit are downscaled, never rejected).
+    /// Decodes the panorama of `frame` at full resolution, fitted under `max_texture_side` (see
+    /// [`Self::decode_at`]).
     pub fn decode(frame: Frame, max_texture_side: usize) -> Self {
+        Self::decode_at(frame, u32::MAX, max_texture_side)
+    }
+
+    /// Decodes the panorama of `frame` at the resolution shown: at least `wanted_width` pixels wide when the
+    /// recording has them (a JPEG decodes at 1/2, 1/4 or 1/8 scale in the DCT domain, see
+    /// [`recording::image_decode::decode_rgb8_scaled`]), then fits it under `max_texture_side` by an integer
+    /// box filter (panoramas above the GPU texture limit are downscaled, never rejected).
+    pub fn decode_at(frame: Frame, wanted_width: u32, max_texture_side: usize) -> Self {
         let (width, height) = frame.pano.size();
-        let (pano_image, pano_error) = match frame.pano.to_rgb8() {
-            Ok(rgb) => match rgb_to_texture(rgb.width, rgb.height, &rgb.data, max_texture_side) {
-                Some(image) => (Some(Arc::new(image)), None),
-                None => (None, Some(format!("panorama {}x{}: pixel buffer does not match", width, height))),
-            },
-            Err(err) => (None, Some(format!("panorama: {err}"))),
+        let (pano_image, pano_error, denominator) = match frame.pano.to_rgb8_scaled(wanted_width) {
+            Ok(scaled) => {
+                let rgb = scaled.image;
+                match rgb_to_texture(rgb.width, rgb.height, &rgb.data, max_texture_side) {
+                    Some(image) => (Some(Arc::new(image)), None, scaled.denominator),
+                    None => {
+                        (None, Some(format!("panorama {width}x{height}: pixel buffer does not match")), 1)
+                    }
+                }
+            }
+            Err(err) => (None, Some(format!("panorama: {err}")), 1),
         };
-        Self { frame, pano_size: [width, height], pano_image, pano_error }
+        Self {
+            frame,
+            pano_size: [width, height],
+            pano_image,
+            pano_error,
+            deskewed_points: None,
+            decode_denominator: denominator,
+        }
+    }
+
+    /// Width of the decoded panorama texture, px (0 when it failed to decode).
+    pub fn texture_width(&self) -> u32 {
+        self.pano_image.as_ref().map_or(0, |image| image.size[0] as u32)
+    }
+
+    /// Whether the texture holds every recorded pixel (or as many as the GPU allows): nothing sharper to
+    /// decode.
+    pub fn is_full_resolution(&self) -> bool {
+        self.pano_image.is_none() || self.decode_denominator == 1
     }
 
     /// Texture pixels per recorded panorama pixel (1 unless downscaled).
@@ -53,8 +89,10 @@ impl ViewFrame {
         };
         let scan =
             self.frame.scan.as_ref().map_or(0, |s| s.points.len() * size_of::<humanoidpano::LidarPoint>());
+        let deskewed =
+            self.deskewed_points.as_ref().map_or(0, |p| p.len() * size_of::<humanoidpano::LidarPoint>());
         let bev = |m: &Option<BevMap>| m.as_ref().map_or(0, |m| m.cell_count() * 10);
-        image + compressed + scan + bev(&self.frame.bev_gt) + bev(&self.frame.bev_pred) + 4096
+        image + compressed + scan + deskewed + bev(&self.frame.bev_gt) + bev(&self.frame.bev_pred) + 4096
     }
 }
 

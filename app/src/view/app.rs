@@ -2,6 +2,8 @@
 //! chrome and the plugins); menus, layout, persistence, status, frames and screenshot are its modules.
 //! Paints nothing itself beyond chrome; the plugins draw the data.
 
+#[cfg(not(target_arch = "wasm32"))]
+mod bench;
 mod frames;
 mod layout;
 mod menu;
@@ -17,13 +19,18 @@ use egui::Ui;
 use viewer_plugins::{TextureCache, Timeline, ViewerPlugin};
 
 use super::loader::{self, Reply, Source};
+#[cfg(not(target_arch = "wasm32"))]
+use super::predict::{LivePrediction, Prediction};
 use super::timeline;
 use frames::Session;
 use persist::Persisted;
 use screenshot::ScreenshotState;
 
+#[cfg(not(target_arch = "wasm32"))]
+pub use bench::BenchPlan;
+
 /// Options from the command line.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Startup {
     pub file: Option<PathBuf>,
     pub first_frame: usize,
@@ -32,6 +39,12 @@ pub struct Startup {
     pub workers: usize,
     /// Reset the remembered layout and settings.
     pub fresh: bool,
+    /// `--scrub-bench` / `--playback-bench`: measure, print, close.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub bench: Option<BenchPlan>,
+    /// `--weights`: the model run on the frame shown when the recording carries no prediction.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub live_model: Option<Arc<super::predict::LiveModel>>,
 }
 
 pub struct ViewerApp {
@@ -58,6 +71,13 @@ pub struct ViewerApp {
     jobs: super::jobs::JobRunner,
     /// Where the panorama plugin was drawn last frame (the browser test finds the panorama by it).
     panorama_rect: Option<egui::Rect>,
+    /// How wide the views showed the panorama last UI frame (what the loader decodes for).
+    pano_need: viewer_plugins::texture::PanoNeed,
+    #[cfg(not(target_arch = "wasm32"))]
+    bench: Option<bench::Bench>,
+    /// `--weights`: the model predicting the frame shown, and what it predicted.
+    #[cfg(not(target_arch = "wasm32"))]
+    live: Option<LivePrediction>,
 }
 
 impl std::fmt::Debug for ViewerApp {
@@ -99,6 +119,14 @@ impl ViewerApp {
             export: Default::default(),
             jobs: Default::default(),
             panorama_rect: None,
+            pano_need: frames::FIRST_NEED,
+            #[cfg(not(target_arch = "wasm32"))]
+            bench: startup.bench.map(bench::Bench::new),
+            #[cfg(not(target_arch = "wasm32"))]
+            live: startup.live_model.map(|model| {
+                let wake = ctx.clone();
+                LivePrediction::start(model, move || wake.request_repaint())
+            }),
         };
         if let Some(path) = startup.file {
             app.open(ctx, path);
@@ -122,11 +150,15 @@ impl ViewerApp {
 
 impl eframe::App for ViewerApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        #[cfg(not(target_arch = "wasm32"))]
+        self.bench_logic(ctx, _frame.info().cpu_usage.map(|s| s as f64 * 1e3));
         self.frame_logic(ctx);
     }
 
     fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
         self.frame_ui(ui);
+        #[cfg(not(target_arch = "wasm32"))]
+        self.bench_painted(ui.ctx());
     }
 
     fn save(&mut self, storage: &mut dyn eframe::Storage) {
@@ -163,6 +195,8 @@ impl ViewerApp {
             self.seek(index);
         }
         self.schedule();
+        #[cfg(not(target_arch = "wasm32"))]
+        self.live_prediction();
         if let Some(session) = &self.session {
             session
                 .loader
@@ -195,6 +229,8 @@ impl ViewerApp {
             self.seek(index);
         }
         self.status_panel(ui);
+        #[cfg(not(target_arch = "wasm32"))]
+        self.prediction_panel(ui);
         self.plugins_ui(ui);
         for plugin in &mut self.plugins {
             for job in plugin.take_jobs() {
@@ -214,6 +250,9 @@ impl ViewerApp {
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(index);
         }
+        if let Some(need) = viewer_plugins::texture::take_pano_need(ui.ctx()) {
+            self.pano_need = need;
+        }
     }
 
     fn seek(&mut self, index: usize) {
@@ -225,6 +264,96 @@ impl ViewerApp {
         self.schedule();
     }
 }
+
+/// `--weights`: the frame shown predicted live, merged into the cache and the scores.
+#[cfg(not(target_arch = "wasm32"))]
+impl ViewerApp {
+    /// Sets live prediction up for the recording just opened (its transforms; none are made when it carries
+    /// predictions). Called by `start_session`.
+    fn predict_recording(&mut self, opened: &loader::Opened) {
+        let Some(live) = &mut self.live else { return };
+        let bev_pred = recording::frames::Topics::default().bev_pred;
+        let recorded = opened.topics.iter().any(|t| t.topic == bev_pred && t.message_count > 0);
+        live.set_recording(opened.tf.clone(), recorded);
+    }
+
+    /// Merges the predictions that came back and asks for the current frame when it has none.
+    fn live_prediction(&mut self) {
+        let (Some(live), Some(session)) = (&mut self.live, &mut self.session) else { return };
+        let current = self.timeline.current;
+        while let Some(Prediction { index, frame }) = live.poll() {
+            match frame {
+                Ok(predicted) => {
+                    let score = live.keep(index, &predicted);
+                    if let Some(slot) = session.info.scores.get_mut(index) {
+                        *slot = score;
+                    }
+                    // Onto the frame as cached now: a sharper decode may have come in meanwhile.
+                    let frame = session
+                        .cache
+                        .peek(index)
+                        .and_then(|cached| live.merged(index, cached))
+                        .unwrap_or(predicted);
+                    if session.shown.as_ref().is_some_and(|f| f.frame.index == index) {
+                        session.shown = Some(frame.clone());
+                    }
+                    session.cache.insert(index, frame, current);
+                }
+                Err(err) => {
+                    live.failed.insert(index, err);
+                }
+            }
+        }
+        // The recording's scoring run may post "no score" for a frame after its prediction came back.
+        for (index, score) in live.scores() {
+            if let Some(slot @ None) = session.info.scores.get_mut(index) {
+                *slot = Some(score.clone());
+            }
+        }
+        let Some(frame) = session.cache.get(current) else { return };
+        if !live.wants(current, &frame) {
+            return;
+        }
+        // A frame decoded again (the cache had let it go) gets its prediction back; a new one is asked for.
+        match live.merged(current, &frame) {
+            Some(merged) => {
+                session.cache.insert(current, merged.clone(), current);
+                session.shown = Some(merged);
+            }
+            None => live.ask(current, frame),
+        }
+    }
+
+    /// One line on the live prediction: the frame being predicted, why the model failed, or whose
+    /// predictions are shown.
+    fn prediction_panel(&self, ui: &mut Ui) {
+        let (Some(live), Some(_)) = (&self.live, &self.session) else { return };
+        let path = &live.model.weights_path;
+        let weights =
+            path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into());
+        egui::Panel::top("prediction").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                if let Some(err) = live.predictor.failure() {
+                    ui.colored_label(ERROR_TEXT, format!("live prediction stopped: {err}"));
+                } else if live.recorded {
+                    ui.weak(format!("the recording carries predictions: showing those, not {weights}'s"));
+                } else if let Some(err) = live.failed.get(&self.timeline.current) {
+                    let index = self.timeline.current;
+                    ui.colored_label(ERROR_TEXT, format!("the model failed on frame {}: {err}", index + 1));
+                } else if let Some(index) = live.predictor.busy() {
+                    ui.spinner();
+                    ui.label(format!("predicting frame {} with {weights}…", index + 1));
+                } else {
+                    ui.weak(format!("predictions by {weights}, made live"));
+                }
+            });
+        });
+    }
+}
+
+/// Text of an error line.
+#[cfg(not(target_arch = "wasm32"))]
+const ERROR_TEXT: egui::Color32 = egui::Color32::from_rgb(255, 140, 140);
 
 #[cfg(test)]
 mod tests {
@@ -242,14 +371,7 @@ mod tests {
 
     /// [`open_and_wait_for`] of a file or of bytes in memory (the browser build's way in).
     fn open_source_and_wait_for(source: Source, wanted: &str) -> Harness<'static, ViewerApp> {
-        let startup = Startup {
-            file: None,
-            first_frame: 0,
-            screenshot: None,
-            cache_bytes: 64 << 20,
-            workers: 1,
-            fresh: true,
-        };
+        let startup = Startup { cache_bytes: 64 << 20, workers: 1, fresh: true, ..Default::default() };
         let app = ViewerApp::with_storage(&egui::Context::default(), None, startup);
         let mut h = Harness::builder().with_size(egui::vec2(1200.0, 800.0)).build_ui_state(
             |ui, app: &mut ViewerApp| {
@@ -268,6 +390,59 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
         h
+    }
+
+    /// Steps `h` until `done` holds (or about 30 s pass); whether it did.
+    fn step_until(h: &mut Harness<'static, ViewerApp>, done: impl Fn(&ViewerApp) -> bool) -> bool {
+        for _ in 0..1500 {
+            if done(h.state()) {
+                return true;
+            }
+            h.step();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        done(h.state())
+    }
+
+    /// A panorama wider than the panel decodes at a DCT scale; zooming in swaps in the full-resolution decode
+    /// (made in the background: the window keeps stepping meanwhile).
+    #[test]
+    fn zooming_in_swaps_in_the_full_resolution_panorama() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("wide.mcap");
+        crate::synth::run(crate::synth::SynthArgs {
+            out: path.clone(),
+            seed: 5,
+            seconds: 0.2,
+            pano_width: 2048,
+            bev_cells: 50,
+            bev_res: 0.2,
+            miscalibrate: None,
+            drift_deg: 0.0,
+            lidar_rate: 20_000,
+            jpeg_quality: 85,
+        })
+        .unwrap();
+        let mut h = open_and_wait_for(&path, "frame 1 /");
+        let shown = |app: &ViewerApp| app.session.as_ref().and_then(|s| s.shown.clone());
+        assert!(step_until(&mut h, |app| shown(app).is_some()), "the first frame decodes");
+        // Settled: decoded at least as wide as the panel asks (the first frame may come before the views
+        // said their size).
+        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.texture_width() >= app.pano_need.fit_px)));
+        let first = shown(h.state()).unwrap();
+        let need = h.state().pano_need;
+        assert!(need.fit_px < 1024, "the panel is narrower than half the panorama: {need:?}");
+        assert!(first.decode_denominator >= 2, "decoded at 1/{}", first.decode_denominator);
+        assert!(first.texture_width() >= need.fit_px && first.texture_width() < 2048);
+        h.state_mut().set_pano_zoom(8.0);
+        assert!(
+            step_until(&mut h, |app| shown(app).is_some_and(|f| f.is_full_resolution())),
+            "the sharp decode arrives"
+        );
+        let sharp = shown(h.state()).unwrap();
+        assert_eq!((sharp.texture_width(), sharp.decode_denominator), (2048, 1));
+        assert_eq!(sharp.frame.index, first.frame.index);
+        assert!(h.state().pano_need.shown_px > 2048, "zoomed 8x: {:?}", h.state().pano_need);
     }
 
     fn sample_walk() -> PathBuf {
@@ -349,5 +524,121 @@ mod tests {
         let h = open_source_and_wait_for(junk, "Could not open the recording");
         h.get_by_label_contains("not an MCAP file");
         assert!(h.state().session.is_none());
+    }
+
+    /// `hpano view FILE --weights W` on a recording without predictions: the frame shown is predicted in the
+    /// background, as `hpano infer` predicted it, drawn (the map, and the SDA samples of a picked cell) and
+    /// scored against its ground truth. `UPDATE_SNAPSHOTS=1` refreshes tests/snapshots/app_live_prediction.png.
+    #[test]
+    fn live_weights_predict_the_shown_frame_and_draw_its_sda_samples() {
+        const FRAME: usize = 30;
+        let dir = tempfile::tempdir().unwrap();
+        // The sample walk as it was recorded, before `hpano infer` added its predictions.
+        let topics = recording::frames::Topics::default();
+        let bare = dir.path().join("walk_unpredicted.mcap");
+        let drop = [topics.bev_pred.as_str(), topics.sda.as_str()];
+        recording::writer::copy_and_add(&sample_walk(), &bare, &Default::default(), &drop, |_, _| Ok(()))
+            .and_then(|writer| writer.finish())
+            .unwrap();
+        // The committed weights, with the logit adjustment and trace stride the sample walks were inferred with.
+        let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sample_logs/tiny.safetensors");
+        let model =
+            super::super::predict::LiveModel::load(&weights, crate::train::LogitAdjust { tau: 0.75 }, 10)
+                .unwrap();
+        let startup = Startup {
+            first_frame: FRAME,
+            cache_bytes: 64 << 20,
+            workers: 1,
+            fresh: true,
+            live_model: Some(Arc::new(model)),
+            ..Default::default()
+        };
+        let app = ViewerApp::with_storage(&egui::Context::default(), None, startup);
+        let mut h = Harness::builder().with_size(egui::vec2(1200.0, 800.0)).wgpu().build_ui_state(
+            |ui, app: &mut ViewerApp| {
+                app.frame_logic(ui.ctx());
+                app.frame_ui(ui);
+            },
+            app,
+        );
+        let ctx = h.ctx.clone();
+        h.state_mut().open(&ctx, bare);
+        let shown = |app: &ViewerApp| app.session.as_ref().and_then(|s| s.shown.clone());
+        assert!(
+            step_until(&mut h, |app| shown(app).is_some_and(|f| f.frame.bev_pred.is_some())),
+            "the prediction of the frame shown arrives"
+        );
+        let frame = shown(h.state()).unwrap();
+        assert_eq!(frame.frame.index, FRAME);
+        let (pred, trace) =
+            (frame.frame.bev_pred.as_ref().unwrap(), frame.frame.sda.as_ref().expect("a trace"));
+
+        // The same prediction and trace as `hpano infer` recorded in the sample walk.
+        let walk = pipeline::source::Source::open(&sample_walk()).unwrap();
+        let recorded = walk.frame(FRAME).unwrap();
+        let (recorded_pred, recorded_trace) = (recorded.bev_pred.unwrap(), recorded.sda.unwrap());
+        assert_eq!((pred.rows, pred.cols), (recorded_pred.rows, recorded_pred.cols));
+        assert_eq!(pred.labels, recorded_pred.labels);
+        assert_eq!(trace.queries.len(), recorded_trace.queries.len());
+        assert!(
+            trace.queries.iter().zip(&recorded_trace.queries).all(|(a, b)| (a.row, a.col) == (b.row, b.col))
+        );
+
+        // Scored against the frame's ground truth, for the metrics view.
+        let session = h.state().session.as_ref().unwrap();
+        let gt = frame.frame.bev_gt.as_ref().expect("the walk has ground truth");
+        let expected = viewer_plugins::FrameScore::from_maps(FRAME, frame.frame.stamp_ns, gt, pred).unwrap();
+        assert_eq!(session.info.scores[FRAME], Some(expected));
+        assert!(session.cache.contains(FRAME));
+        h.get_by_label("predictions by tiny.safetensors, made live");
+
+        // The SDA samples of a traced cell ahead-right of the robot, in the panorama and the sphere.
+        let layer = viewer_plugins::sda::layer_to_show(trace, None).unwrap();
+        let target = (0.35 * pred.rows as f32, 0.65 * pred.cols as f32);
+        let cell = trace
+            .queries
+            .iter()
+            .filter(|q| q.layer == layer)
+            .map(|q| (q.row, q.col))
+            .min_by(|a, b| {
+                let d = |c: &(u32, u32)| (c.0 as f32 - target.0).hypot(c.1 as f32 - target.1);
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        h.state_mut().persisted.selection.bev_cell = Some(cell);
+        for _ in 0..5 {
+            h.step();
+        }
+        // EXPERIMENT-BEGIN
+        h.state_mut().seek(FRAME + 1);
+        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.frame.index == FRAME + 1)));
+        h.state_mut().seek(FRAME);
+        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.frame.index == FRAME)));
+        for _ in 0..5 {
+            h.step();
+        }
+        for node in h.query_all_by_label_contains("SDA") {
+            eprintln!("EXP node: {:?}", node);
+        }
+        let f = shown(h.state()).unwrap();
+        eprintln!("EXP shown idx {} sda {}", f.frame.index, f.frame.sda.is_some());
+        // EXPERIMENT-END
+        assert!(shown(h.state()).is_some_and(|f| f.frame.bev_pred.is_some() && f.frame.sda.is_some()));
+        // The views draw them (none says the frame has none).
+        assert!(
+            h.query_all_by_label_contains("no prediction in this frame").next().is_none(),
+            "the BEV view's map"
+        );
+        assert!(
+            h.query_all_by_label_contains("no SDA trace in this frame").next().is_none(),
+            "the SDA samples"
+        );
+        h.get_by_label_contains("selected (");
+        // lavapipe is deterministic on one machine; allow small differences across Mesa versions.
+        let options = egui_kittest::SnapshotOptions::new()
+            .threshold(1.0)
+            .max_failed_pixels(400)
+            .output_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/snapshots"));
+        h.snapshot_options("app_live_prediction", &options);
     }
 }

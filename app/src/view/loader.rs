@@ -142,8 +142,17 @@ pub fn open_source(source: Source) -> Result<Opened, OpenError> {
 #[derive(Debug)]
 pub enum Reply {
     Opened(Box<Result<Opened, OpenError>>, PathBuf),
-    Frame { index: usize, result: Result<Arc<ViewFrame>, recording::Error>, decode_ms: f64 },
-    Scores { done: usize, total: usize, batch: Vec<(usize, Option<FrameScore>)> },
+    /// Frame `index` decoded for a panorama `width` px wide (the wish it answers), or why it failed.
+    Frame {
+        index: usize,
+        result: Result<Arc<ViewFrame>, recording::Error>,
+        decode_ms: f64,
+    },
+    Scores {
+        done: usize,
+        total: usize,
+        batch: Vec<(usize, Option<FrameScore>)>,
+    },
     Inspected(InspectedMessage),
 }
 
@@ -223,11 +232,18 @@ pub fn open_in_background(source: Source, replies: Sender<Reply>, wake: impl Fn(
     });
 }
 
+/// A frame to decode, for a panorama at least `width` px wide (the views' size in physical pixels).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Wish {
+    pub index: usize,
+    pub width: u32,
+}
+
 #[derive(Default)]
 struct Queue {
     /// Frames wanted, most urgent first.
-    wanted: VecDeque<usize>,
-    in_flight: Vec<usize>,
+    wanted: VecDeque<Wish>,
+    in_flight: Vec<Wish>,
 }
 
 /// Decoding workers over one recording.
@@ -254,22 +270,23 @@ struct Worker {
 }
 
 impl Worker {
-    /// Decodes `index` and posts it; false once nobody listens.
-    fn decode(&self, index: usize) -> bool {
+    /// Decodes `wish` and posts it; false once nobody listens.
+    fn decode(&self, wish: Wish) -> bool {
         let start = web_time::Instant::now();
         let result = load_view_frame(
             &self.opened.recording,
             &self.opened.frames,
             &self.opened.tf,
-            index,
+            wish.index,
+            wish.width,
             self.max_texture_side.load(Ordering::Relaxed),
         )
         .map(Arc::new);
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         if let Ok(mut q) = self.queue.0.lock() {
-            q.in_flight.retain(|&k| k != index);
+            q.in_flight.retain(|&k| k != wish);
         }
-        if self.replies.send(Reply::Frame { index, result, decode_ms }).is_err() {
+        if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
             return false;
         }
         (self.wake)();
@@ -280,16 +297,16 @@ impl Worker {
     #[cfg(not(target_arch = "wasm32"))]
     fn run(self) {
         loop {
-            let index = {
+            let wish = {
                 let (lock, cvar) = &*self.queue;
                 let Ok(mut q) = lock.lock() else { return };
                 loop {
                     if self.pool.is_cancelled() {
                         return;
                     }
-                    if let Some(index) = q.wanted.pop_front() {
-                        q.in_flight.push(index);
-                        break index;
+                    if let Some(wish) = q.wanted.pop_front() {
+                        q.in_flight.push(wish);
+                        break wish;
                     }
                     q = match cvar.wait(q) {
                         Ok(q) => q,
@@ -297,7 +314,7 @@ impl Worker {
                     };
                 }
             };
-            if !self.decode(index) {
+            if !self.decode(wish) {
                 return;
             }
         }
@@ -306,14 +323,14 @@ impl Worker {
     /// One task: decodes the most urgent wish and queues the next task while wishes remain.
     #[cfg(target_arch = "wasm32")]
     fn run(self) {
-        let index = match self.queue.0.lock() {
+        let wish = match self.queue.0.lock() {
             Ok(mut q) if !self.pool.is_cancelled() => {
-                q.wanted.pop_front().inspect(|&index| q.in_flight.push(index))
+                q.wanted.pop_front().inspect(|&wish| q.in_flight.push(wish))
             }
             _ => None,
         };
-        match index {
-            Some(index) if self.decode(index) => spawn("decoding a frame", move || self.run()),
+        match wish {
+            Some(wish) if self.decode(wish) => spawn("decoding a frame", move || self.run()),
             _ => self.scheduled.store(false, Ordering::Relaxed),
         }
     }
@@ -331,16 +348,21 @@ impl std::fmt::Debug for Loader {
     }
 }
 
-/// Decodes frame `index` and its panorama (the per-frame path the benchmark measures).
+/// Decodes frame `index` with its panorama at least `width` px wide (see [`ViewFrame::decode_at`]) and its
+/// scan de-skewed to the panorama stamp (the per-frame path the benchmark measures).
 pub fn load_view_frame(
     recording: &Recording,
     frames: &FrameIndex,
     tf: &TfBuffer,
     index: usize,
+    width: u32,
     max_texture_side: usize,
 ) -> Result<ViewFrame, recording::Error> {
     let frame = frames::load_frame(recording, frames, index, tf)?;
-    Ok(ViewFrame::decode(frame, max_texture_side))
+    let deskewed = pipeline::deskew::deskew_to_pano_stamp(&frame, tf, pipeline::deskew::DEFAULT_ODOM_FRAME);
+    let mut view = ViewFrame::decode_at(frame, width, max_texture_side);
+    view.deskewed_points = deskewed.map(Arc::new);
+    Ok(view)
 }
 
 impl Loader {
@@ -378,12 +400,16 @@ impl Loader {
         loader
     }
 
-    /// Replaces the wish list (most urgent first), skipping frames already being decoded.
-    pub fn want(&self, indices: impl IntoIterator<Item = usize>) {
+    /// Replaces the wish list (most urgent first), skipping frames already being decoded at least as wide:
+    /// wishes for frames the user has left are dropped before a worker starts them.
+    pub fn want(&self, wishes: impl IntoIterator<Item = Wish>) {
         let (lock, cvar) = &*self.worker.queue;
         if let Ok(mut q) = lock.lock() {
             let in_flight = q.in_flight.clone();
-            q.wanted = indices.into_iter().filter(|k| !in_flight.contains(k)).collect();
+            q.wanted = wishes
+                .into_iter()
+                .filter(|w| !in_flight.iter().any(|f| f.index == w.index && f.width >= w.width))
+                .collect();
             cvar.notify_all();
             #[cfg(target_arch = "wasm32")]
             if !q.wanted.is_empty() && !self.worker.scheduled.swap(true, Ordering::Relaxed) {
@@ -543,6 +569,11 @@ impl FrameCache {
         Self { budget_bytes, bytes: 0, entries: HashMap::new(), clock: 0 }
     }
 
+    /// Frame `index` without marking it used.
+    pub fn peek(&self, index: usize) -> Option<&Arc<ViewFrame>> {
+        self.entries.get(&index).map(|(frame, _)| frame)
+    }
+
     pub fn get(&mut self, index: usize) -> Option<Arc<ViewFrame>> {
         self.clock += 1;
         let clock = self.clock;
@@ -556,9 +587,22 @@ impl FrameCache {
         self.entries.contains_key(&index)
     }
 
-    /// Inserts a frame; evicts the oldest others until the budget holds (`keep` is never evicted).
+    /// The decoded width of frame `index`'s panorama, if cached.
+    #[cfg(test)]
+    pub fn width_of(&self, index: usize) -> Option<u32> {
+        self.entries.get(&index).map(|(frame, _)| frame.texture_width())
+    }
+
+    /// Inserts a frame; evicts the oldest others until the budget holds (`keep` is never evicted). A frame
+    /// already cached sharper than `frame` stays (a late prefetch never replaces a zoomed-in decode).
     pub fn insert(&mut self, index: usize, frame: Arc<ViewFrame>, keep: usize) {
         self.clock += 1;
+        if let Some((old, used)) = self.entries.get_mut(&index)
+            && old.texture_width() > frame.texture_width()
+        {
+            *used = self.clock;
+            return;
+        }
         self.bytes += frame.approx_bytes();
         if let Some((old, _)) = self.entries.insert(index, (frame, self.clock)) {
             self.bytes -= old.approx_bytes();
@@ -591,4 +635,87 @@ impl FrameCache {
 /// A reply channel pair.
 pub fn replies() -> (Sender<Reply>, Receiver<Reply>) {
     channel()
+}
+
+#[cfg(test)]
+mod tests {
+    use humanoidpano::{LidarPoint, LidarScan};
+    use recording::frames::{Frame, Panorama};
+
+    use super::*;
+
+    /// A 5760 x 2880 JPEG at quality 90 with a 20 000-point scan: the frame size of an Insta360 X4 walk.
+    fn full_size_frame() -> Frame {
+        let (w, h) = (5760u32, 2880u32);
+        let mut seed = 1u32;
+        let image = image::RgbImage::from_fn(w, h, |x, y| {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let noise = (seed >> 28) as u8;
+            let base = ((x / 7 + y / 5) % 200) as u8;
+            image::Rgb([
+                base.wrapping_add(noise),
+                (y / 12) as u8 ^ noise,
+                ((x / 23) as u8).wrapping_add(noise),
+            ])
+        });
+        let mut data = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, 90).encode_image(&image).unwrap();
+        let pano = Panorama::Compressed { format: "jpeg".into(), data, width: w, height: h };
+        let mut frame = Frame::new(0, 0, Default::default(), pano);
+        let points = (0..20_000)
+            .map(|k| LidarPoint {
+                position: glam::Vec3::new(1.0 + k as f32 * 1e-4, 0.5, 0.2),
+                ..Default::default()
+            })
+            .collect();
+        frame.scan = Some(LidarScan { stamp_ns: 0, frame_id: "livox_frame".into(), points });
+        frame
+    }
+
+    #[test]
+    fn the_default_budget_holds_over_a_hundred_display_sized_5760_frames_but_not_full_sized_ones() {
+        let frame = full_size_frame();
+        let jpeg_bytes = match &frame.pano {
+            Panorama::Compressed { data, .. } => data.len(),
+            Panorama::Raw(_) => unreachable!(),
+        };
+        // An 800-point panel on a 2x display: 1600 px, so the 1/2 scale (2880 px) decodes; at 1x, 1/4.
+        let budget = 1 << 30;
+        for (panel_px, decoded, at_least) in [(800, 1440, 100), (1600, 2880, 40)] {
+            let view = Arc::new(ViewFrame::decode_at(frame.clone(), panel_px, 8192));
+            assert_eq!(view.texture_width(), decoded, "{panel_px} px panel");
+            let mut cache = FrameCache::new(budget);
+            for index in 0..300 {
+                cache.insert(index, view.clone(), index);
+            }
+            assert!(cache.bytes() <= budget);
+            assert!(cache.len() >= at_least, "{} frames of {} bytes", cache.len(), view.approx_bytes());
+            // The least recently used went first: the newest frames stay.
+            assert!(cache.contains(299) && !cache.contains(0));
+        }
+        let full = Arc::new(ViewFrame::decode(frame, 8192));
+        assert_eq!(full.texture_width(), 5760);
+        let mut cache = FrameCache::new(budget);
+        for index in 0..100 {
+            cache.insert(index, full.clone(), index);
+        }
+        assert!(cache.len() < 20, "full-size textures: {} frames", cache.len());
+        // Camera noise makes it larger than the synthetic world's own render at this size (about 1 MB).
+        assert!(jpeg_bytes > 2_500_000, "a JPEG of a camera's size ({jpeg_bytes} bytes)");
+    }
+
+    #[test]
+    fn a_sharper_decode_replaces_a_cached_frame_and_a_late_blurrier_one_does_not() {
+        let frame = full_size_frame();
+        let quarter = Arc::new(ViewFrame::decode_at(frame.clone(), 1440, 8192));
+        let full = Arc::new(ViewFrame::decode_at(frame, u32::MAX, 8192));
+        let mut cache = FrameCache::new(1 << 30);
+        cache.insert(3, quarter.clone(), 3);
+        assert_eq!(cache.width_of(3), Some(1440));
+        cache.insert(3, full, 3);
+        assert_eq!(cache.width_of(3), Some(5760));
+        cache.insert(3, quarter, 3);
+        assert_eq!(cache.width_of(3), Some(5760), "a late prefetch keeps the zoomed-in decode");
+        assert_eq!(cache.len(), 1);
+    }
 }

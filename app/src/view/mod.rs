@@ -4,6 +4,8 @@
 mod app;
 mod jobs;
 pub mod loader;
+#[cfg(not(target_arch = "wasm32"))]
+mod predict;
 mod timeline;
 
 #[cfg(target_arch = "wasm32")]
@@ -16,10 +18,13 @@ pub use desktop::*;
 #[cfg(not(target_arch = "wasm32"))]
 mod desktop {
     use std::path::PathBuf;
+    use std::sync::Arc;
 
     use anyhow::Context as _;
 
     use super::app;
+    use super::predict::LiveModel;
+    use crate::train::LogitAdjust;
 
     /// The sample walk opened when no file is given.
     pub const SAMPLE_WALK: &str = "sample_logs/walk_clean.mcap";
@@ -47,6 +52,27 @@ mod desktop {
         /// Ignore the remembered layout and settings.
         #[arg(long)]
         pub fresh: bool,
+        /// Benchmark the window: seek to N random frames one after another and print each click -> frame
+        /// drawn latency (p50, p95, max) and the decoded width, then the full-resolution zoom, idle UI frames
+        /// and the `--playback-bench`; closes the window when done (works under Xvfb).
+        #[arg(long, value_name = "N")]
+        pub scrub_bench: Option<usize>,
+        /// Benchmark 1x playback for SECONDS (frames due, drawn on time, dropped), after any --scrub-bench.
+        #[arg(long, value_name = "SECONDS")]
+        pub playback_bench: Option<f64>,
+        /// Print the benchmark's figures as one JSON object.
+        #[arg(long)]
+        pub json: bool,
+        /// Weights written by `hpano train`: when the recording carries no prediction, the model runs on the
+        /// frame shown (in the background, as `hpano infer` does), drawing its prediction and SDA trace.
+        #[arg(long)]
+        pub weights: Option<PathBuf>,
+        /// With --weights: trace the query cells (measured and, with ground queries, the others) whose row
+        /// and column are multiples of N (every layer).
+        #[arg(long, default_value_t = 10)]
+        pub trace_stride: usize,
+        #[command(flatten)]
+        pub logit_adjust: LogitAdjust,
     }
 
     /// The sample walk: relative to the working directory, else to the repository this binary was built in.
@@ -70,8 +96,30 @@ mod desktop {
         Ok([w, h])
     }
 
+    /// The benchmark the flags ask for, if any.
+    fn bench_plan(args: &ViewArgs) -> anyhow::Result<Option<app::BenchPlan>> {
+        let playback_s = args.playback_bench.unwrap_or(0.0);
+        anyhow::ensure!(
+            playback_s.is_finite() && (0.0..=3600.0).contains(&playback_s),
+            "--playback-bench {playback_s}: seconds from 0 to 3600"
+        );
+        let seeks = args.scrub_bench.unwrap_or(0);
+        anyhow::ensure!(seeks <= 100_000, "--scrub-bench {seeks}: at most 100000 seeks");
+        if args.scrub_bench.is_none() && args.playback_bench.is_none() {
+            anyhow::ensure!(!args.json, "--json goes with --scrub-bench or --playback-bench");
+            return Ok(None);
+        }
+        Ok(Some(app::BenchPlan { seeks, playback_s, json: args.json }))
+    }
+
     pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         let size = parse_size(&args.size)?;
+        // A bad weights file is refused here, before the window opens.
+        let live_model = match &args.weights {
+            Some(path) => Some(Arc::new(LiveModel::load(path, args.logit_adjust, args.trace_stride)?)),
+            None => None,
+        };
+        let bench = bench_plan(&args)?;
         let startup = app::Startup {
             file: Some(args.file.unwrap_or_else(default_file)),
             first_frame: args.frame,
@@ -79,6 +127,8 @@ mod desktop {
             cache_bytes: args.cache_mb.max(64) << 20,
             workers: args.workers.clamp(1, 16),
             fresh: args.fresh,
+            bench,
+            live_model,
         };
         let options = eframe::NativeOptions {
             viewport: egui::ViewportBuilder::default()

@@ -3,13 +3,13 @@
 
 use humanoidpano::Isometry3;
 use humanoidpano::calib::CalibFrame;
-use humanoidpano::calib::deskew::deskew;
 use humanoidpano::geometry::frames;
 use humanoidpano::image::RgbImage;
 use recording::file::Recording;
 use recording::frames::{FrameIndex, load_frame};
 use recording::tf::TfBuffer;
 
+use crate::deskew::deskew_with_extrinsic;
 use crate::source::Source;
 use crate::{Error, Result};
 
@@ -49,10 +49,11 @@ pub fn evenly_spaced(len: usize, count: usize) -> Vec<usize> {
 }
 
 /// Loads frames `indices` as calibration frames: the decoded panorama and the frame's LiDAR scan
-/// re-expressed in the LiDAR frame at the panorama stamp. The LiDAR's motion comes from the camera's pose
-/// in `odom_frame` (from `/tf`) and `pano_from_lidar` (the current estimate: de-skewing with it rather than
-/// the recorded extrinsic keeps a wrong recorded extrinsic from biasing the motion); without such poses
-/// the points are used as recorded (static robot). Frames without a scan are skipped.
+/// re-expressed in the LiDAR frame at the panorama stamp by [`deskew_with_extrinsic`] (the viewer's and the
+/// model pipeline's path too). The LiDAR's motion comes from the camera's pose in `odom_frame` (from `/tf`)
+/// and `pano_from_lidar` (the current estimate: de-skewing with it rather than the recorded extrinsic keeps
+/// a wrong recorded extrinsic from biasing the motion); without such poses the points are used as recorded
+/// (static robot). Frames without a scan are skipped.
 pub fn load_calib_frames(
     recording: &Recording,
     index: &FrameIndex,
@@ -68,17 +69,10 @@ pub fn load_calib_frames(
         let rgb = frame.pano.to_rgb8()?;
         let rgb = RgbImage::from_raw(rgb.width, rgb.height, rgb.data)
             .map_err(|source| Error::Panorama { index: i, source })?;
-        let pano_frame = frame.pano_frame();
         let reference_ns = frame.pano_stamp_ns;
-        let points = if tf.lookup(odom_frame, pano_frame, reference_ns).is_ok() {
-            let odom_from_lidar = |ns: u64| match tf.lookup(odom_frame, pano_frame, ns) {
-                Ok(odom_from_pano) => odom_from_pano * *pano_from_lidar,
-                Err(_) => Isometry3::IDENTITY,
-            };
-            deskew(scan, reference_ns, &odom_from_lidar, 1_000_000)
-        } else {
-            scan.points.clone()
-        };
+        let points =
+            deskew_with_extrinsic(scan, tf, odom_frame, frame.pano_frame(), reference_ns, pano_from_lidar)
+                .unwrap_or_else(|| scan.points.clone());
         out.push(CalibFrame::new(reference_ns, &rgb, points));
     }
     Ok(out)

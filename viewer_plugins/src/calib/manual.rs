@@ -85,6 +85,20 @@ fn display_controls(ui: &mut Ui, s: &mut CalibSettings) {
             }
         });
         ui.add(egui::Slider::new(&mut s.point_size, 1.0..=8.0).text("size"));
+        if s.overlay == OverlayMode::Range {
+            ui.checkbox(&mut s.auto_range, "auto colours").on_hover_text(
+                "colour scale from the 2nd to the 98th percentile of the drawn points' ranges",
+            );
+            if !s.auto_range {
+                ui.add(
+                    egui::DragValue::new(&mut s.max_range_m)
+                        .range(0.1..=500.0)
+                        .speed(0.1)
+                        .prefix("0 to ")
+                        .suffix(" m"),
+                );
+            }
+        }
         ui.checkbox(&mut s.show_hidden, "hidden points");
         ui.label("steps");
         ui.add(egui::DragValue::new(&mut s.steps.fine_deg).range(0.001..=1.0).speed(0.01).suffix("°"));
@@ -165,7 +179,10 @@ impl CalibPlugin {
         let d = self.drawables_for(frame, current).clone();
         ui.horizontal_wrapped(|ui| {
             match settings.overlay {
-                OverlayMode::Range => legend(ui, "range", 0.0, settings.max_range_m, " m"),
+                OverlayMode::Range => {
+                    legend(ui, "range", d.range_scale_m.0, d.range_scale_m.1, " m");
+                    ui.label(d.range_scale.label());
+                }
                 OverlayMode::Intensity => legend(ui, "intensity rank", 0.0, 1.0, ""),
                 OverlayMode::Edges => {
                     ui.colored_label(DEPTH_EDGE_COLOUR, "magenta: depth-edge points");

@@ -64,8 +64,10 @@ pub struct CalibSettings {
     /// Square side, screen points.
     pub point_size: f32,
     pub opacity: f32,
-    /// Colour scale end of the range mode, metres.
+    /// Colour scale end of the range mode without `auto_range`, metres (the scale starts at 0).
     pub max_range_m: f32,
+    /// Range mode: colour scale from the 2nd to the 98th percentile of the drawn points' ranges.
+    pub auto_range: bool,
     /// Draw the points the camera cannot see (culled by the cost) too, dimmed.
     pub show_hidden: bool,
     pub steps: StepSizes,
@@ -87,6 +89,7 @@ impl Default for CalibSettings {
             point_size: 2.0,
             opacity: 0.9,
             max_range_m: 15.0,
+            auto_range: true,
             show_hidden: false,
             steps: StepSizes::default(),
             refine_frames: 10,

@@ -10,7 +10,7 @@ use humanoidpano::{Equirect, Isometry3};
 use serde::{Deserialize, Serialize};
 
 use super::CalibSettings;
-use crate::colormap::{turbo, turbo_range};
+use crate::colormap::{AUTO_SCALE_QUANTILES, ScaleSource, percentile_range, turbo, turbo_range};
 use crate::view_frame::ViewFrame;
 
 /// What the overlay shows.
@@ -68,6 +68,9 @@ pub struct CalibDrawables {
     pub hidden: usize,
     /// Points on the near side of a depth discontinuity.
     pub depth_edges: usize,
+    /// The range mode's colour scale, metres, and where it comes from.
+    pub range_scale_m: (f32, f32),
+    pub range_scale: ScaleSource,
     /// This frame's alignment terms at the extrinsic (lower is better), when computable.
     pub terms: Option<CostTerms>,
     pub pairs: Vec<PairDrawable>,
@@ -133,6 +136,8 @@ fn pair_drawables(pairs: &[PointPair], equirect: Equirect, pano_from_lidar: &Iso
 /// Counts the hidden and depth-edge points and colours the ones `settings` draws.
 fn add_dots(out: &mut CalibDrawables, points: &[OverlayPoint], settings: &CalibSettings) {
     let alpha = settings.opacity.clamp(0.0, 1.0);
+    (out.range_scale_m, out.range_scale) = range_scale(points, settings);
+    let (lo, hi) = out.range_scale_m;
     for p in points {
         out.hidden += usize::from(!p.visible);
         out.depth_edges += usize::from(p.visible && p.depth_edge);
@@ -140,7 +145,7 @@ fn add_dots(out: &mut CalibDrawables, points: &[OverlayPoint], settings: &CalibS
             continue;
         }
         let color = match settings.overlay {
-            OverlayMode::Range => turbo_range(p.range_m, 0.0, settings.max_range_m.max(0.1)),
+            OverlayMode::Range => turbo_range(p.range_m, lo, hi),
             OverlayMode::Intensity => turbo(p.intensity),
             OverlayMode::Edges if p.depth_edge && p.visible => DEPTH_EDGE_COLOUR,
             OverlayMode::Edges => continue,
@@ -148,6 +153,18 @@ fn add_dots(out: &mut CalibDrawables, points: &[OverlayPoint], settings: &CalibS
         let color = if p.visible { color.gamma_multiply(alpha) } else { color.gamma_multiply(alpha * 0.25) };
         out.dots.push(OverlayDot { u: p.u, v: p.v, color });
     }
+}
+
+/// The range mode's colour scale: the 2nd-98th percentile of the camera-visible points' ranges with
+/// `auto_range` (hidden points are drawn dimmed and do not count), else 0 to `max_range_m`.
+fn range_scale(points: &[OverlayPoint], settings: &CalibSettings) -> ((f32, f32), ScaleSource) {
+    let fixed = ((0.0, settings.max_range_m.max(0.1)), ScaleSource::RangeLimits);
+    if !settings.auto_range {
+        return fixed;
+    }
+    let (q_lo, q_hi) = AUTO_SCALE_QUANTILES;
+    let visible = points.iter().filter(|p| p.visible).map(|p| p.range_m);
+    percentile_range(visible, q_lo, q_hi).map_or(fixed, |r| (r, ScaleSource::Percentiles))
 }
 
 /// The alignment terms of this frame alone at `pano_from_lidar` (the refinement's cost on one frame; the
@@ -272,6 +289,23 @@ mod tests {
         // A flat grey image carries no information: NID is 1 whatever the extrinsic.
         let terms = range.terms.expect("a frame with an image and a scan is scored");
         assert!(terms.nid > 0.99 && terms.points > 0, "{terms:?}");
+    }
+
+    #[test]
+    fn range_colours_span_the_visible_points_unless_auto_is_off() {
+        let frame = crate::panorama::tests::ring_at(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+        let auto = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, &[]);
+        assert_eq!((auto.dots.len(), auto.hidden, auto.range_scale), (5, 0, ScaleSource::Percentiles));
+        // Positions 0.08 and 3.92 of the five sorted ranges.
+        let (lo, hi) = auto.range_scale_m;
+        assert!((lo - 1.08).abs() < 1e-5 && (hi - 4.92).abs() < 1e-5, "{lo} {hi}");
+        let alpha = CalibSettings::default().opacity;
+        assert_eq!(auto.dots[0].color, turbo(0.0).gamma_multiply(alpha));
+        assert_eq!(auto.dots[4].color, turbo(1.0).gamma_multiply(alpha));
+        let fixed = CalibSettings { auto_range: false, ..Default::default() };
+        let fixed = prepare(&frame, &fixed, &Isometry3::IDENTITY, &[]);
+        assert_eq!((fixed.range_scale_m, fixed.range_scale), ((0.0, 15.0), ScaleSource::RangeLimits));
+        assert_eq!(fixed.dots[4].color, turbo_range(5.0, 0.0, 15.0).gamma_multiply(alpha));
     }
 
     #[test]

@@ -4,10 +4,18 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use viewer_plugins::texture::PanoNeed;
 use viewer_plugins::{RecordingInfo, TextureCache, Timeline, ViewFrame};
 
 use super::ViewerApp;
-use crate::view::loader::{FrameCache, Loader, Opened, Reply};
+use crate::view::loader::{FrameCache, Loader, Opened, Reply, Wish};
+
+/// Frames decoded on each side of a paused cursor (a step or a click nearby finds them ready).
+const AROUND_CURSOR: usize = 2;
+
+/// What the views need before any of them has painted a frame: a 960-pixel-wide panorama panel (the first
+/// frame comes quickly; once the views say their size, a wider one is decoded again at that size).
+pub(super) const FIRST_NEED: PanoNeed = PanoNeed { fit_px: 960, shown_px: 960 };
 
 /// A recording shown in the window.
 pub(super) struct Session {
@@ -19,6 +27,10 @@ pub(super) struct Session {
     /// The inspected topic and time last asked of the loader.
     last_inspect: Option<(String, u64)>,
     pub(super) last_decode_ms: f64,
+    /// Width of the last decoded panorama, px.
+    pub(super) last_decode_width: u32,
+    /// A BEV cell was picked for the first frame (the SDA samples show without a click).
+    cell_picked: bool,
 }
 
 impl ViewerApp {
@@ -41,6 +53,15 @@ impl ViewerApp {
                     match result {
                         Ok(frame) => {
                             session.last_decode_ms = decode_ms;
+                            session.last_decode_width = frame.texture_width();
+                            if !session.cell_picked {
+                                session.cell_picked = true;
+                                let selection = &mut self.persisted.selection;
+                                if selection.bev_cell.is_none() {
+                                    selection.bev_cell = viewer_plugins::bev::initial_cell(&frame);
+                                }
+                            }
+                            let frame = keep_prediction(session.cache.peek(index), frame);
                             session.cache.insert(index, frame, self.timeline.current);
                         }
                         Err(reason) => session.info.damage.push(format!("frame {index}: {reason}")),
@@ -73,6 +94,8 @@ impl ViewerApp {
         #[cfg(not(target_arch = "wasm32"))]
         self.export.set_recording(&path, opened.recording.clone());
         self.jobs.set_recording(opened);
+        #[cfg(not(target_arch = "wasm32"))]
+        self.predict_recording(opened);
         let wake_ctx = ctx.clone();
         let wake: Arc<dyn Fn() + Send + Sync> = Arc::new(move || wake_ctx.request_repaint());
         let loader = Loader::new(opened, self.startup.workers, self.replies_tx.clone(), wake);
@@ -102,30 +125,33 @@ impl ViewerApp {
             info,
             last_inspect: None,
             last_decode_ms: 0.0,
+            last_decode_width: 0,
+            cell_picked: false,
         });
     }
 
-    /// Posts what the loader should decode next: the current frame, then those playback reaches next.
+    /// Posts what the loader should decode next: the current frame at the views' size, then (paused) a
+    /// sharper decode of it where the view is zoomed in, then the frames playback reaches next (paused: the
+    /// frames around the cursor). Wishes for frames the user has left are replaced here every UI frame.
     pub(super) fn schedule(&mut self) {
         let Some(session) = &mut self.session else { return };
         let current = self.timeline.current;
-        let len = self.timeline.len();
+        let len = self.timeline.len().max(1);
         let playback = &self.persisted.playback;
-        // Look one second of playback ahead (at least 3 frames), plus one frame on each side when paused.
+        // Look one second of playback ahead (at least 3 frames).
         let ahead = if playback.playing {
             let fps =
                 if len > 1 { (len - 1) as f64 / self.timeline.seconds_of(len - 1).max(1e-3) } else { 1.0 };
             ((fps * playback.speed as f64).ceil() as usize).clamp(3, 64)
         } else {
-            1
+            AROUND_CURSOR
         };
-        let mut wanted = vec![current];
-        wanted.extend((1..=ahead).map(|k| (current + k) % len.max(1)));
-        if !playback.playing && current > 0 {
-            wanted.push(current - 1);
+        let mut order: Vec<usize> = (1..=ahead).map(|k| (current + k) % len).collect();
+        if !playback.playing {
+            order.extend((1..=AROUND_CURSOR).filter_map(|k| current.checked_sub(k)));
         }
-        wanted.dedup();
-        session.loader.want(wanted.into_iter().filter(|&k| !session.cache.contains(k)));
+        let wishes = wishes(&session.cache, current, &order, self.pano_need, playback.playing);
+        session.loader.want(wishes);
         if let Some(frame) = session.cache.get(current) {
             session.shown = Some(frame);
         }
@@ -138,5 +164,85 @@ impl ViewerApp {
             }
             session.last_inspect = wanted_inspect;
         }
+    }
+}
+
+/// The wish list: `current` at the fitted width when it is not cached, a sharper `current` when the view
+/// shows it wider than decoded (not while playing: playback keeps to the fitted width), then the frames of
+/// `order` not cached yet.
+fn wishes(cache: &FrameCache, current: usize, order: &[usize], need: PanoNeed, playing: bool) -> Vec<Wish> {
+    let fit = need.fit_px.max(1);
+    let shown = need.shown_px.max(fit);
+    let mut wishes = Vec::with_capacity(order.len() + 2);
+    let sharper = |width: u32| !playing && shown > width;
+    match cache.peek(current) {
+        None => {
+            wishes.push(Wish { index: current, width: fit });
+            if sharper(fit) {
+                wishes.push(Wish { index: current, width: shown });
+            }
+        }
+        Some(frame) if !frame.is_full_resolution() && sharper(frame.texture_width()) => {
+            wishes.push(Wish { index: current, width: shown });
+        }
+        Some(_) => {}
+    }
+    let mut seen = vec![current];
+    for &index in order {
+        if !seen.contains(&index) && !cache.contains(index) {
+            seen.push(index);
+            wishes.push(Wish { index, width: fit });
+        }
+    }
+    wishes
+}
+
+/// A decode of a frame the model already predicted live (`hpano view --weights`) keeps that prediction.
+fn keep_prediction(old: Option<&Arc<ViewFrame>>, new: Arc<ViewFrame>) -> Arc<ViewFrame> {
+    match old {
+        Some(old) if old.frame.bev_pred.is_some() && new.frame.bev_pred.is_none() => {
+            let mut merged = (*new).clone();
+            merged.frame.bev_pred = old.frame.bev_pred.clone();
+            merged.frame.sda = old.frame.sda.clone();
+            Arc::new(merged)
+        }
+        _ => new,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use recording::frames::{Frame, Panorama};
+    use recording::image_decode::Rgb8Image;
+
+    use super::*;
+
+    /// A cached frame whose panorama is `width` px of a `full`-px recording (decoded at 1/(full/width)).
+    fn cached(width: u32, full: u32) -> Arc<ViewFrame> {
+        let raw = Rgb8Image { width, height: width / 2, data: vec![0; (width * width / 2 * 3) as usize] };
+        let mut view = ViewFrame::decode(Frame::new(0, 0, Default::default(), Panorama::Raw(raw)), 8192);
+        view.pano_size = [full, full / 2];
+        view.decode_denominator = full / width;
+        Arc::new(view)
+    }
+
+    #[test]
+    fn the_current_frame_comes_first_then_sharper_when_zoomed_then_the_frames_ahead() {
+        let need = PanoNeed { fit_px: 800, shown_px: 800 };
+        let zoomed = PanoNeed { fit_px: 800, shown_px: 6400 };
+        let w = |index, width| Wish { index, width };
+        let mut cache = FrameCache::new(1 << 30);
+        assert_eq!(wishes(&cache, 5, &[6, 7, 4], need, false), [w(5, 800), w(6, 800), w(7, 800), w(4, 800)]);
+        // Zoomed in while paused: the fitted decode first (it is quick), then the sharp one.
+        assert_eq!(wishes(&cache, 5, &[6], zoomed, false), [w(5, 800), w(5, 6400), w(6, 800)]);
+        // Playing keeps to the fitted width.
+        assert_eq!(wishes(&cache, 5, &[6], zoomed, true), [w(5, 800), w(6, 800)]);
+        cache.insert(5, cached(1440, 5760), 5);
+        cache.insert(6, cached(1440, 5760), 5);
+        assert_eq!(wishes(&cache, 5, &[6, 7], need, false), [w(7, 800)]);
+        assert_eq!(wishes(&cache, 5, &[6, 7], zoomed, false), [w(5, 6400), w(7, 800)]);
+        // Once the frame is at full resolution there is nothing sharper to ask for.
+        cache.insert(5, cached(5760, 5760), 5);
+        assert_eq!(wishes(&cache, 5, &[6, 7], zoomed, false), [w(7, 800)]);
     }
 }

@@ -86,11 +86,16 @@ impl ViewerApp {
                 .on_hover_text(session.info.damage.join("\n"));
         }
         ui.label(format!(
-            "cache {} frames / {} MiB, decode {:.0} ms",
+            "cache {} frames / {} MiB, decode {:.0} ms at {} px",
             session.cache.len(),
             session.cache.bytes() >> 20,
-            session.last_decode_ms
-        ));
+            session.last_decode_ms,
+            session.last_decode_width
+        ))
+        .on_hover_text(
+            "Frames are decoded at the width the views show the panorama (JPEG: 1/2, 1/4 or 1/8 scale); \
+             zooming in decodes the frame on screen sharper in the background.",
+        );
     }
 
     pub(super) fn open_dialog(&mut self, ctx: &egui::Context) {
