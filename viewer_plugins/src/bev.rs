@@ -233,9 +233,10 @@ impl BevPlugin {
     }
 
     fn drawables(&mut self, frame: &ViewFrame) -> &BevDrawables {
-        let stale = !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.frame.stamp_ns && *s == self.settings);
+        let stale =
+            !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.revision() && *s == self.settings);
         if stale {
-            self.cache = Some((frame.frame.stamp_ns, self.settings.clone(), prepare(frame, &self.settings)));
+            self.cache = Some((frame.revision(), self.settings.clone(), prepare(frame, &self.settings)));
         }
         &self.cache.as_ref().expect("filled above").2
     }

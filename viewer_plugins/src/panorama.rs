@@ -249,9 +249,10 @@ pub struct PanoramaPlugin {
 
 impl PanoramaPlugin {
     fn drawables(&mut self, frame: &ViewFrame) -> &PanoramaDrawables {
-        let stale = !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.frame.stamp_ns && *s == self.settings);
+        let stale =
+            !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.revision() && *s == self.settings);
         if stale {
-            self.cache = Some((frame.frame.stamp_ns, self.settings.clone(), prepare(frame, &self.settings)));
+            self.cache = Some((frame.revision(), self.settings.clone(), prepare(frame, &self.settings)));
         }
         &self.cache.as_ref().expect("filled above").2
     }

@@ -177,10 +177,9 @@ impl SpherePlugin {
     fn drawables(&mut self, frame: &ViewFrame) -> &SphereDrawables {
         // Camera moves do not change the drawables: compare the settings without them.
         let key = SphereSettings { yaw_deg: 0.0, pitch_deg: 0.0, zoom: 1.0, ..self.settings.clone() };
-        let stale =
-            !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.frame.stamp_ns && *s == key);
+        let stale = !matches!(&self.cache, Some((stamp, s, _)) if *stamp == frame.revision() && *s == key);
         if stale {
-            self.cache = Some((frame.frame.stamp_ns, key, prepare(frame, &self.settings)));
+            self.cache = Some((frame.revision(), key, prepare(frame, &self.settings)));
         }
         &self.cache.as_ref().expect("filled above").2
     }

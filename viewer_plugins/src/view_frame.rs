@@ -61,6 +61,14 @@ impl ViewFrame {
         }
     }
 
+    /// What the frame holds, for the plugins' caches: its stamp, and whether it carries a prediction and an
+    /// SDA trace (a live prediction replaces the frame at the same stamp, `hpano view --weights`).
+    pub fn revision(&self) -> u64 {
+        let content =
+            u64::from(self.frame.bev_pred.is_some()) << 62 | u64::from(self.frame.sda.is_some()) << 63;
+        self.frame.stamp_ns ^ content
+    }
+
     /// Width of the decoded panorama texture, px (0 when it failed to decode).
     pub fn texture_width(&self) -> u32 {
         self.pano_image.as_ref().map_or(0, |image| image.size[0] as u32)

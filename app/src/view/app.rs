@@ -428,7 +428,9 @@ mod tests {
         assert!(step_until(&mut h, |app| shown(app).is_some()), "the first frame decodes");
         // Settled: decoded at least as wide as the panel asks (the first frame may come before the views
         // said their size).
-        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.texture_width() >= app.pano_need.fit_px)));
+        assert!(
+            step_until(&mut h, |app| shown(app).is_some_and(|f| f.texture_width() >= app.pano_need.fit_px))
+        );
         let first = shown(h.state()).unwrap();
         let need = h.state().pano_need;
         assert!(need.fit_px < 1024, "the panel is narrower than half the panorama: {need:?}");
@@ -609,20 +611,6 @@ mod tests {
         for _ in 0..5 {
             h.step();
         }
-        // EXPERIMENT-BEGIN
-        h.state_mut().seek(FRAME + 1);
-        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.frame.index == FRAME + 1)));
-        h.state_mut().seek(FRAME);
-        assert!(step_until(&mut h, |app| shown(app).is_some_and(|f| f.frame.index == FRAME)));
-        for _ in 0..5 {
-            h.step();
-        }
-        for node in h.query_all_by_label_contains("SDA") {
-            eprintln!("EXP node: {:?}", node);
-        }
-        let f = shown(h.state()).unwrap();
-        eprintln!("EXP shown idx {} sda {}", f.frame.index, f.frame.sda.is_some());
-        // EXPERIMENT-END
         assert!(shown(h.state()).is_some_and(|f| f.frame.bev_pred.is_some() && f.frame.sda.is_some()));
         // The views draw them (none says the frame has none).
         assert!(

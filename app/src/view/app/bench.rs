@@ -50,7 +50,6 @@ enum Phase {
     /// `last`: the cursor at the last pass.
     Playing {
         at: Instant,
-        last: Option<usize>,
     },
     Done,
 }
@@ -72,6 +71,9 @@ pub struct BenchReport {
     pub zoom_width: u32,
     /// CPU time of an idle UI frame (eframe's `cpu_usage`: UI, tessellation and the renderer's submit), ms.
     pub idle_frame_ms: Option<Latencies>,
+    /// Wall time from one idle UI pass to the next with continuous repaint (rendering by lavapipe and the
+    /// present included), ms.
+    pub idle_frame_interval_ms: Option<Latencies>,
     pub playback: Option<PlaybackReport>,
     /// The same decoder's full-size decode of the seeked frames' panoramas in this run, ms (median).
     pub full_decode_ms: Option<f64>,
@@ -119,9 +121,10 @@ pub(super) struct Bench {
     rng: u64,
     seek_ms: Vec<f64>,
     idle_ms: Vec<f64>,
-    /// Per frame index: due (the cursor was on it), drawn on time.
-    due: Vec<bool>,
-    on_time: Vec<bool>,
+    /// Wall time between idle UI passes (continuous repaint), ms.
+    idle_interval_ms: Vec<f64>,
+    /// Playback: frames the cursor passed (each visit counts; the walk loops) and those drawn in their slot.
+    slots: Slots,
     ui_frames: usize,
     last_ui: Option<Instant>,
     longest_gap_ms: f64,
@@ -137,8 +140,8 @@ impl Bench {
             rng: 0x5eed_1234_abcd_0001,
             seek_ms: Vec::new(),
             idle_ms: Vec::new(),
-            due: Vec::new(),
-            on_time: Vec::new(),
+            idle_interval_ms: Vec::new(),
+            slots: Slots::default(),
             ui_frames: 0,
             last_ui: None,
             longest_gap_ms: 0.0,
@@ -168,7 +171,6 @@ impl ViewerApp {
             bench.report.errors.push(format!("a step took over {PHASE_TIMEOUT_S} s; stopped there"));
             bench.phase = Phase::Done;
         }
-        let len = self.timeline.len();
         match bench.phase {
             Phase::Opening => {
                 if self.error.is_some() {
@@ -203,8 +205,16 @@ impl ViewerApp {
                 {
                     bench.idle_ms.push(ms);
                 }
+                if left <= IDLE_FRAMES
+                    && let Some(last) = bench.last_ui
+                {
+                    bench.idle_interval_ms.push(now.duration_since(last).as_secs_f64() * 1e3);
+                }
+                bench.last_ui = Some(now);
+                bench.phase_started = now;
                 if left == 0 {
-                    self.start_playback(&mut bench, len);
+                    bench.last_ui = None;
+                    self.start_playback(&mut bench);
                 } else {
                     bench.phase = Phase::Idle { left: left - 1 };
                 }
@@ -244,25 +254,8 @@ impl ViewerApp {
         match &mut bench.phase {
             Phase::Seeking { index, painted, .. } if drawn == Some(*index) => *painted = true,
             Phase::Zooming { painted, .. } if full && drawn == Some(current) => *painted = true,
-            Phase::Playing { last, .. } => {
-                // Every frame the cursor passed since the last pass was due (one it skipped was dropped).
-                let len = bench.due.len();
-                let first =
-                    last.map_or(current, |l| if l == current { current } else { (l + 1) % len.max(1) });
-                let mut k = first;
-                for _ in 0..len {
-                    bench.due[k] = true;
-                    if k == current {
-                        break;
-                    }
-                    k = (k + 1) % len;
-                }
-                if drawn == Some(current)
-                    && let Some(slot) = bench.on_time.get_mut(current)
-                {
-                    *slot = true;
-                }
-                *last = Some(current);
+            Phase::Playing { .. } => {
+                bench.slots.pass(current, drawn, self.timeline.len());
                 return;
             }
             _ => return,
@@ -283,7 +276,7 @@ impl ViewerApp {
         if bench.plan.seeks > 0 {
             self.seek_random(bench, 0);
         } else {
-            self.start_playback(bench, self.timeline.len());
+            self.start_playback(bench);
         }
         ctx.request_repaint();
     }
@@ -315,17 +308,16 @@ impl ViewerApp {
         bench.phase_started = Instant::now();
     }
 
-    fn start_playback(&mut self, bench: &mut Bench, len: usize) {
+    fn start_playback(&mut self, bench: &mut Bench) {
         if bench.plan.playback_s <= 0.0 {
             bench.phase = Phase::Done;
             return;
         }
-        bench.due = vec![false; len];
-        bench.on_time = vec![false; len];
+        bench.slots = Slots::default();
         self.persisted.playback.speed = 1.0;
         self.persisted.playback.loop_at_end = true;
         self.persisted.playback.playing = true;
-        bench.phase = Phase::Playing { at: Instant::now(), last: None };
+        bench.phase = Phase::Playing { at: Instant::now() };
         bench.phase_started = Instant::now();
     }
 
@@ -343,6 +335,7 @@ impl ViewerApp {
         let report = &mut bench.report;
         report.scrub = Latencies::of(std::mem::take(&mut bench.seek_ms));
         report.idle_frame_ms = Latencies::of(std::mem::take(&mut bench.idle_ms));
+        report.idle_frame_interval_ms = Latencies::of(std::mem::take(&mut bench.idle_interval_ms));
         report.frames = self.timeline.len();
         report.cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         report.workers = self.startup.workers;
@@ -371,15 +364,54 @@ impl ViewerApp {
 }
 
 fn playback_report(bench: &Bench, seconds: f64) -> PlaybackReport {
-    let frames_due = bench.due.iter().filter(|&&d| d).count();
-    let drawn_on_time = bench.due.iter().zip(&bench.on_time).filter(|&(&d, &t)| d && t).count();
+    let mut slots = bench.slots.clone();
+    slots.close();
     PlaybackReport {
         seconds,
-        frames_due,
-        drawn_on_time,
-        dropped: frames_due - drawn_on_time,
+        frames_due: slots.due,
+        drawn_on_time: slots.on_time,
+        dropped: slots.due - slots.on_time,
         ui_frames: bench.ui_frames,
         longest_ui_gap_ms: bench.longest_gap_ms,
+    }
+}
+
+/// Playback's frame slots: while the cursor is on a frame, that frame is due; it was drawn on time when a
+/// UI pass drew it before the cursor moved on. Frames the cursor jumped over were due and never drawn.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Slots {
+    /// The frame the cursor is on, and whether a pass drew it yet.
+    open: Option<(usize, bool)>,
+    due: usize,
+    on_time: usize,
+}
+
+impl Slots {
+    /// One UI pass: the cursor on `current` of `len` frames, `drawn` on screen.
+    fn pass(&mut self, current: usize, drawn: Option<usize>, len: usize) {
+        match self.open {
+            Some((at, _)) if at == current => {}
+            Some((at, _)) => {
+                self.close();
+                // The frames strictly between the last slot and this one (forward, across the loop).
+                let len = len.max(1);
+                self.due += (current + len - at - 1) % len;
+                self.open = Some((current, false));
+            }
+            None => self.open = Some((current, false)),
+        }
+        if drawn == Some(current)
+            && let Some((_, shown)) = &mut self.open
+        {
+            *shown = true;
+        }
+    }
+
+    fn close(&mut self) {
+        if let Some((_, shown)) = self.open.take() {
+            self.due += 1;
+            self.on_time += usize::from(shown);
+        }
     }
 }
 
@@ -412,6 +444,9 @@ fn print_report(report: &BenchReport, json: bool) {
     if let Some(idle) = &report.idle_frame_ms {
         println!("idle UI frame: p50 {:.2} ms, p95 {:.2} ms (CPU)", idle.p50, idle.p95);
     }
+    if let Some(gap) = &report.idle_frame_interval_ms {
+        println!("idle UI pass to pass: p50 {:.1} ms, p95 {:.1} ms (wall)", gap.p50, gap.p95);
+    }
     if let Some(p) = &report.playback {
         println!(
             "playback: {:.1} s, {} frames due, {} drawn on time, {} dropped; longest UI gap {:.1} ms",
@@ -435,6 +470,17 @@ mod tests {
         let l = Latencies::of((1..=20).map(f64::from).collect()).unwrap();
         assert_eq!((l.p50, l.p95, l.max), (11.0, 19.0, 20.0));
         assert!(Latencies::of(Vec::new()).is_none());
+    }
+
+    #[test]
+    fn playback_slots_count_skipped_and_late_frames_across_the_loop() {
+        let mut slots = Slots::default();
+        slots.pass(8, Some(7), 10); // 8 due, not drawn yet
+        slots.pass(8, Some(8), 10); // drawn in its slot
+        slots.pass(9, Some(8), 10); // 9 due; the previous frame still on screen
+        slots.pass(1, Some(1), 10); // 9 never drawn, 0 jumped over, 1 drawn at once
+        slots.close();
+        assert_eq!((slots.due, slots.on_time), (4, 2));
     }
 
     #[test]
