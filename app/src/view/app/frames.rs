@@ -61,7 +61,6 @@ impl ViewerApp {
                                     selection.bev_cell = viewer_plugins::bev::initial_cell(&frame);
                                 }
                             }
-                            let frame = keep_prediction(session.cache.peek(index), frame);
                             session.cache.insert(index, frame, self.timeline.current);
                         }
                         Err(reason) => session.info.damage.push(format!("frame {index}: {reason}")),
@@ -195,19 +194,6 @@ fn wishes(cache: &FrameCache, current: usize, order: &[usize], need: PanoNeed, p
         }
     }
     wishes
-}
-
-/// A decode of a frame the model already predicted live (`hpano view --weights`) keeps that prediction.
-fn keep_prediction(old: Option<&Arc<ViewFrame>>, new: Arc<ViewFrame>) -> Arc<ViewFrame> {
-    match old {
-        Some(old) if old.frame.bev_pred.is_some() && new.frame.bev_pred.is_none() => {
-            let mut merged = (*new).clone();
-            merged.frame.bev_pred = old.frame.bev_pred.clone();
-            merged.frame.sda = old.frame.sda.clone();
-            Arc::new(merged)
-        }
-        _ => new,
-    }
 }
 
 #[cfg(test)]
