@@ -1,7 +1,10 @@
 //! The equirectangular image widget the panorama and calibration views share: zoom / pan state, the
 //! pano-pixel <-> screen mapping across the wrapping seam, the tiled image and point squares. No data.
 
-use egui::{Color32, Mesh, Painter, Pos2, Rect, Response, TextureHandle, Ui, Vec2, pos2, vec2};
+use egui::{
+    Color32, ColorImage, Id, Painter, Pos2, Rect, Response, TextureHandle, TextureOptions, Ui, Vec2, pos2,
+    vec2,
+};
 use serde::{Deserialize, Serialize};
 
 /// The zoom / pan state, in recorded-panorama pixels (the centre column wraps).
@@ -124,26 +127,145 @@ pub fn paint_image(painter: &Painter, mapping: &PanoMapping, texture: Option<&Te
     }
 }
 
-/// Paints a square of side `size` (screen points) at each (u, v, colour) in pano pixels, in every wrap copy,
-/// as one mesh; squares outside the painter's clip are left out.
+/// Paints a square of side `size` (screen points) at each (u, v, colour) in pano pixels, in every wrap copy:
+/// drawn on the CPU into one texture of the painter's clip in physical pixels ([`splat_squares`]) and shown
+/// as one quad, remade only when the points, the view or the size change (`id` keeps it between UI passes).
+/// Twenty thousand squares as a mesh cost a software renderer (llvmpipe, lavapipe) several milliseconds of
+/// vertex work every pass; the texture costs a copy when it changes.
 pub fn paint_squares(
     painter: &Painter,
     mapping: &PanoMapping,
+    id: Id,
     points: impl Iterator<Item = (f32, f32, Color32)> + Clone,
     size: f32,
 ) {
-    let mut mesh = Mesh::default();
-    let clip = painter.clip_rect().expand(size / 2.0);
+    let ctx = painter.ctx();
+    let ppp = ctx.pixels_per_point();
+    let clip = painter.clip_rect().intersect(mapping.rect);
+    if !clip.is_positive() {
+        return;
+    }
+    let grid = PixelGrid::covering(clip, ppp);
+    let mut key = Mix::default();
+    for value in [grid.x0 as f32, grid.y0 as f32, grid.w as f32, grid.h as f32, ppp, size, mapping.scale] {
+        key.add(value.to_bits());
+    }
+    key.add(mapping.to_screen(0.0, 0.0).x.to_bits());
+    key.add(mapping.to_screen(0.0, 0.0).y.to_bits());
+    for (u, v, colour) in points.clone() {
+        key.add(u.to_bits());
+        key.add(v.to_bits());
+        key.add(u32::from_le_bytes(colour.to_array()));
+    }
+    let key = key.finish();
+    let kept: Option<(u64, TextureHandle)> = ctx.data(|d| d.get_temp(id));
+    let texture = match kept {
+        Some((k, texture)) if k == key => texture,
+        kept => {
+            let image = splat_squares(mapping, grid, points, size, ppp);
+            let texture = match kept {
+                Some((_, mut texture)) => {
+                    texture.set(image, TextureOptions::NEAREST);
+                    texture
+                }
+                None => ctx.load_texture(format!("squares {id:?}"), image, TextureOptions::NEAREST),
+            };
+            ctx.data_mut(|d| d.insert_temp(id, (key, texture.clone())));
+            texture
+        }
+    };
+    painter.image(
+        texture.id(),
+        grid.rect(ppp),
+        Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
+        Color32::WHITE,
+    );
+}
+
+/// Whole physical pixels covering a screen rect: the first pixel's column and row and the size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PixelGrid {
+    pub x0: i32,
+    pub y0: i32,
+    pub w: usize,
+    pub h: usize,
+}
+
+impl PixelGrid {
+    /// The pixels `rect` (screen points) touches at `ppp` physical pixels per point.
+    pub fn covering(rect: Rect, ppp: f32) -> Self {
+        let x0 = (rect.min.x * ppp).floor();
+        let y0 = (rect.min.y * ppp).floor();
+        let w = ((rect.max.x * ppp).ceil() - x0).clamp(1.0, 16384.0);
+        let h = ((rect.max.y * ppp).ceil() - y0).clamp(1.0, 16384.0);
+        Self { x0: x0 as i32, y0: y0 as i32, w: w as usize, h: h as usize }
+    }
+
+    /// The grid's extent in screen points.
+    pub fn rect(&self, ppp: f32) -> Rect {
+        Rect::from_min_max(
+            pos2(self.x0 as f32 / ppp, self.y0 as f32 / ppp),
+            pos2((self.x0 + self.w as i32) as f32 / ppp, (self.y0 + self.h as i32) as f32 / ppp),
+        )
+    }
+}
+
+/// The squares drawn into a transparent image over `grid`: each covers the pixels whose centres lie in
+/// [c - side / 2, c + side / 2) (side = `size` points), blended in order with premultiplied "over", as the
+/// renderer blends a mesh.
+pub fn splat_squares(
+    mapping: &PanoMapping,
+    grid: PixelGrid,
+    points: impl Iterator<Item = (f32, f32, Color32)> + Clone,
+    size: f32,
+    ppp: f32,
+) -> ColorImage {
+    let mut pixels = vec![Color32::TRANSPARENT; grid.w * grid.h];
+    let half = size.max(0.0) * ppp / 2.0;
+    // The pixels with centre in [a, b): from ceil(a - 0.5) to ceil(b - 0.5) - 1, cut to [0, n).
+    let span = |a: f32, b: f32, n: usize| {
+        let first = (a - 0.5).ceil().clamp(0.0, n as f32) as usize;
+        let end = (b - 0.5).ceil().clamp(0.0, n as f32) as usize;
+        first..end
+    };
     for k in mapping.copies() {
         let offset = k as f32 * mapping.size.x;
-        for (u, v, color) in points.clone() {
+        for (u, v, colour) in points.clone() {
             let c = mapping.to_screen(u + offset, v);
-            if clip.contains(c) {
-                mesh.add_colored_rect(Rect::from_center_size(c, Vec2::splat(size)), color);
+            let (cx, cy) = (c.x * ppp - grid.x0 as f32, c.y * ppp - grid.y0 as f32);
+            if !(cx.is_finite() && cy.is_finite()) {
+                continue;
+            }
+            let keep = 255 - u16::from(colour.a());
+            for row in span(cy - half, cy + half, grid.h) {
+                for dst in &mut pixels[row * grid.w..][span(cx - half, cx + half, grid.w)] {
+                    let under = |d: u8| ((u16::from(d) * keep + 127) / 255) as u8;
+                    let [r, g, b, a] = dst.to_array();
+                    *dst = Color32::from_rgba_premultiplied(
+                        colour.r().saturating_add(under(r)),
+                        colour.g().saturating_add(under(g)),
+                        colour.b().saturating_add(under(b)),
+                        colour.a().saturating_add(under(a)),
+                    );
+                }
             }
         }
     }
-    painter.add(mesh);
+    ColorImage::new([grid.w, grid.h], pixels)
+}
+
+/// A quick 64-bit mix of 32-bit words (what a layer shows, to tell when it changed).
+#[derive(Default)]
+struct Mix(u64);
+
+impl Mix {
+    fn add(&mut self, word: u32) {
+        self.0 = (self.0.rotate_left(5) ^ u64::from(word)).wrapping_mul(0x51_7cc1_b727_220a_95);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 29)
+    }
 }
 
 #[cfg(test)]
@@ -162,6 +284,37 @@ mod tests {
         assert!((u - 350.0).abs() < 1e-3, "left of the seam is the last columns");
         let back = m.to_screen(350.0 - 400.0, 100.0);
         assert!((back.x - 50.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn squares_cover_the_pixels_whose_centres_they_hold_and_blend_over() {
+        // A 100 x 50 panorama fitted to a 100 x 50 point rect: pano pixel (u, v) is screen point (u, v).
+        let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(100.0, 50.0));
+        let mapping = PanoMapping::new(rect, [100, 50], &PanoView::default());
+        let grid = PixelGrid::covering(rect, 1.0);
+        assert_eq!(grid, PixelGrid { x0: 0, y0: 0, w: 100, h: 50 });
+        let red = Color32::from_rgb(255, 0, 0);
+        let blue_half = Color32::from_rgba_premultiplied(0, 0, 128, 128);
+        let points = [(10.5, 20.5, red), (10.5, 20.5, blue_half), (99.9, 49.9, red)];
+        let image = splat_squares(&mapping, grid, points.into_iter(), 3.0, 1.0);
+        let at = |x: usize, y: usize| image.pixels[y * 100 + x];
+        // Side 3 about (10.5, 20.5): the pixels with centres in [9, 12) x [19, 22).
+        for y in 19..22 {
+            for x in 9..12 {
+                assert_eq!(at(x, y), Color32::from_rgba_premultiplied(127, 0, 128, 255), "({x}, {y})");
+            }
+        }
+        for (x, y) in [(8, 20), (12, 20), (10, 18), (10, 22), (50, 25)] {
+            assert_eq!(at(x, y), Color32::TRANSPARENT, "({x}, {y}) is outside every square");
+        }
+        // A square over the corner is cut to the image; the wrap copy one width right lands outside.
+        assert_eq!(at(99, 49), red);
+        assert_eq!(at(98, 48), red);
+        assert_eq!(at(97, 49), Color32::TRANSPARENT);
+        // Fractional rects take every pixel they touch, at 2 physical pixels per point too.
+        let grid = PixelGrid::covering(Rect::from_min_max(pos2(0.3, 1.6), pos2(10.2, 5.0)), 2.0);
+        assert_eq!(grid, PixelGrid { x0: 0, y0: 3, w: 21, h: 7 });
+        assert_eq!(grid.rect(2.0), Rect::from_min_max(pos2(0.0, 1.5), pos2(10.5, 5.0)));
     }
 
     #[test]

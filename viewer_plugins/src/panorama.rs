@@ -344,7 +344,13 @@ impl ViewerPlugin for PanoramaPlugin {
         }
         if settings.show_points {
             let squares = drawables.points.iter().map(|p| (p.u, p.v, p.color));
-            pano_view::paint_squares(&painter, &mapping, squares, settings.point_size);
+            pano_view::paint_squares(
+                &painter,
+                &mapping,
+                egui::Id::unique("panorama points"),
+                squares,
+                settings.point_size,
+            );
         }
         if settings.show_sda
             && let Some(cell) = ctx.selection.bev_cell

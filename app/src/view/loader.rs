@@ -241,9 +241,50 @@ pub struct Wish {
 
 #[derive(Default)]
 struct Queue {
-    /// Frames wanted, most urgent first.
-    wanted: VecDeque<Wish>,
+    /// Frames wanted, most urgent first, each with whether it is urgent (the frame on screen).
+    wanted: VecDeque<(Wish, bool)>,
     in_flight: Vec<Wish>,
+    /// Prefetch decodes (not urgent) under way.
+    prefetching: usize,
+    /// Urgent decodes under way.
+    urgent_in_flight: usize,
+    /// Prefetch decodes allowed at once: one worker fewer than the pool, so that a click's frame never
+    /// waits behind a neighbour's decode (at least one).
+    prefetch_limit: usize,
+}
+
+impl Queue {
+    /// The next wish a worker may start: the first urgent one, else the first, while no urgent decode is
+    /// under way (the frame on screen gets the cores) and below the prefetch limit.
+    fn take(&mut self) -> Option<(Wish, bool)> {
+        let at = match self.wanted.iter().position(|&(_, urgent)| urgent) {
+            Some(at) => at,
+            None if self.urgent_in_flight == 0
+                && self.prefetching < self.prefetch_limit.max(1)
+                && !self.wanted.is_empty() =>
+            {
+                0
+            }
+            None => return None,
+        };
+        let (wish, urgent) = self.wanted.remove(at)?;
+        self.in_flight.push(wish);
+        if urgent {
+            self.urgent_in_flight += 1;
+        } else {
+            self.prefetching += 1;
+        }
+        Some((wish, urgent))
+    }
+
+    /// `wish` (taken as `urgent` or not) is decoded.
+    fn done(&mut self, wish: Wish, urgent: bool) {
+        if let Some(at) = self.in_flight.iter().position(|&k| k == wish) {
+            self.in_flight.remove(at);
+        }
+        let count = if urgent { &mut self.urgent_in_flight } else { &mut self.prefetching };
+        *count = count.saturating_sub(1);
+    }
 }
 
 /// Decoding workers over one recording.
@@ -271,7 +312,7 @@ struct Worker {
 
 impl Worker {
     /// Decodes `wish` and posts it; false once nobody listens.
-    fn decode(&self, wish: Wish) -> bool {
+    fn decode(&self, wish: Wish, urgent: bool) -> bool {
         let start = web_time::Instant::now();
         let result = load_view_frame(
             &self.opened.recording,
@@ -284,12 +325,18 @@ impl Worker {
         .map(Arc::new);
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         if let Ok(mut q) = self.queue.0.lock() {
-            q.in_flight.retain(|&k| k != wish);
+            q.done(wish, urgent);
+            // A worker held back by the prefetch limit may start now.
+            self.queue.1.notify_all();
         }
         if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
             return false;
         }
-        (self.wake)();
+        // A prefetched frame changes nothing on screen: the next pass takes it in (waking the window for
+        // it would spend the cores on a pass while the next frame decodes).
+        if urgent {
+            (self.wake)();
+        }
         true
     }
 
@@ -304,9 +351,8 @@ impl Worker {
                     if self.pool.is_cancelled() {
                         return;
                     }
-                    if let Some(wish) = q.wanted.pop_front() {
-                        q.in_flight.push(wish);
-                        break wish;
+                    if let Some(taken) = q.take() {
+                        break taken;
                     }
                     q = match cvar.wait(q) {
                         Ok(q) => q,
@@ -314,7 +360,7 @@ impl Worker {
                     };
                 }
             };
-            if !self.decode(wish) {
+            if !self.decode(wish.0, wish.1) {
                 return;
             }
         }
@@ -324,13 +370,13 @@ impl Worker {
     #[cfg(target_arch = "wasm32")]
     fn run(self) {
         let wish = match self.queue.0.lock() {
-            Ok(mut q) if !self.pool.is_cancelled() => {
-                q.wanted.pop_front().inspect(|&wish| q.in_flight.push(wish))
-            }
+            Ok(mut q) if !self.pool.is_cancelled() => q.take(),
             _ => None,
         };
         match wish {
-            Some(wish) if self.decode(wish) => spawn("decoding a frame", move || self.run()),
+            Some((wish, urgent)) if self.decode(wish, urgent) => {
+                spawn("decoding a frame", move || self.run())
+            }
             _ => self.scheduled.store(false, Ordering::Relaxed),
         }
     }
@@ -374,7 +420,10 @@ impl Loader {
     ) -> Self {
         let max_texture_side = Arc::new(AtomicUsize::new(8192));
         let worker = Worker {
-            queue: Arc::new((Mutex::new(Queue::default()), Condvar::new())),
+            queue: Arc::new((
+                Mutex::new(Queue { prefetch_limit: workers.saturating_sub(1).max(1), ..Queue::default() }),
+                Condvar::new(),
+            )),
             pool: JobStatus::new(),
             opened: Arc::new(OpenedShared {
                 recording: opened.recording.clone(),
@@ -401,14 +450,17 @@ impl Loader {
     }
 
     /// Replaces the wish list (most urgent first), skipping frames already being decoded at least as wide:
-    /// wishes for frames the user has left are dropped before a worker starts them.
-    pub fn want(&self, wishes: impl IntoIterator<Item = Wish>) {
+    /// wishes for frames the user has left are dropped before a worker starts them. The first `urgent`
+    /// wishes may take any worker; the others leave one free for the next urgent wish.
+    pub fn want(&self, wishes: impl IntoIterator<Item = Wish>, urgent: usize) {
         let (lock, cvar) = &*self.worker.queue;
         if let Ok(mut q) = lock.lock() {
             let in_flight = q.in_flight.clone();
             q.wanted = wishes
                 .into_iter()
-                .filter(|w| !in_flight.iter().any(|f| f.index == w.index && f.width >= w.width))
+                .enumerate()
+                .map(|(k, wish)| (wish, k < urgent))
+                .filter(|(w, _)| !in_flight.iter().any(|f| f.index == w.index && f.width >= w.width))
                 .collect();
             cvar.notify_all();
             #[cfg(target_arch = "wasm32")]
@@ -643,6 +695,28 @@ mod tests {
     use recording::frames::{Frame, Panorama};
 
     use super::*;
+
+    #[test]
+    fn the_frame_on_screen_takes_a_worker_while_prefetch_keeps_one_free() {
+        // Two workers: one prefetch at a time, none while the frame on screen decodes.
+        let mut q = Queue { prefetch_limit: 1, ..Queue::default() };
+        let w = |index| Wish { index, width: 720 };
+        q.wanted = [(w(1), false), (w(2), false)].into();
+        assert_eq!(q.take(), Some((w(1), false)));
+        assert_eq!(q.take(), None, "one prefetch at a time");
+        q.wanted.push_front((w(7), true));
+        assert_eq!(q.take(), Some((w(7), true)), "the frame on screen goes past the limit");
+        q.done(w(1), false);
+        assert_eq!(q.take(), None, "no prefetch while the frame on screen decodes");
+        q.done(w(7), true);
+        assert_eq!(q.take(), Some((w(2), false)));
+        assert_eq!(q.in_flight, [w(2)]);
+        assert_eq!(q.take(), None, "nothing left");
+        // One worker: prefetch still runs.
+        let mut single = Queue { prefetch_limit: 0, ..Queue::default() };
+        single.wanted = [(w(3), false)].into();
+        assert_eq!(single.take(), Some((w(3), false)));
+    }
 
     /// A 5760 x 2880 JPEG at quality 90 with a 20 000-point scan: the frame size of an Insta360 X4 walk.
     fn full_size_frame() -> Frame {

@@ -1,4 +1,4 @@
-//! `hpano view [FILE]`: the egui window over wgpu (no FILE: the bundled sample walk).
+//! `hpano view [FILE]`: the egui window over OpenGL (glow) or wgpu (no FILE: the bundled sample walk).
 //! Owns the window's arguments and start-up; the layout is `app`'s, background work `loader`'s.
 
 mod app;
@@ -40,16 +40,22 @@ mod desktop {
         /// Save a PNG of the window once the first frame is drawn and the recording scored, then exit.
         #[arg(long)]
         pub screenshot: Option<PathBuf>,
-        /// Window size in points, WIDTHxHEIGHT.
-        #[arg(long, default_value = "1600x1000")]
-        pub size: String,
+        /// Window size in points, WIDTHxHEIGHT (default 1600x1000, or the size the window last had; given,
+        /// it wins over the remembered size).
+        #[arg(long)]
+        pub size: Option<String>,
+        /// How the window is drawn: `glow` (OpenGL) or `wgpu` (Vulkan, Metal, DX12). Both draw the same
+        /// picture; under Mesa's software rasterizers (no GPU: llvmpipe, lavapipe) glow's pass is about
+        /// 4-5x cheaper (docs/benchmarks.md).
+        #[arg(long, value_enum, default_value_t = Renderer::Glow)]
+        pub renderer: Renderer,
         /// Memory for decoded frames, MiB.
         #[arg(long, default_value_t = 1024)]
         pub cache_mb: usize,
         /// Frame-decoding threads.
         #[arg(long, default_value_t = 2)]
         pub workers: usize,
-        /// Ignore the remembered layout and settings.
+        /// Ignore the remembered layout, settings and window size.
         #[arg(long)]
         pub fresh: bool,
         /// Benchmark the window: seek to N random frames one after another and print each click -> frame
@@ -73,6 +79,22 @@ mod desktop {
         pub trace_stride: usize,
         #[command(flatten)]
         pub logit_adjust: LogitAdjust,
+    }
+
+    /// The window's renderer (`--renderer`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+    pub enum Renderer {
+        Glow,
+        Wgpu,
+    }
+
+    impl From<Renderer> for eframe::Renderer {
+        fn from(renderer: Renderer) -> Self {
+            match renderer {
+                Renderer::Glow => eframe::Renderer::Glow,
+                Renderer::Wgpu => eframe::Renderer::Wgpu,
+            }
+        }
     }
 
     /// The sample walk: relative to the working directory, else to the repository this binary was built in.
@@ -109,11 +131,21 @@ mod desktop {
             anyhow::ensure!(!args.json, "--json goes with --scrub-bench or --playback-bench");
             return Ok(None);
         }
-        Ok(Some(app::BenchPlan { seeks, playback_s, json: args.json }))
+        let renderer = match args.renderer {
+            Renderer::Glow => "glow",
+            Renderer::Wgpu => "wgpu",
+        };
+        Ok(Some(app::BenchPlan { seeks, playback_s, json: args.json, renderer }))
+    }
+
+    /// The window's size in points and whether eframe may remember it (and restore it over the size asked
+    /// for): only when neither `--size` nor `--fresh` is given.
+    fn window_size(size: Option<&str>, fresh: bool) -> anyhow::Result<([f32; 2], bool)> {
+        Ok((parse_size(size.unwrap_or("1600x1000"))?, size.is_none() && !fresh))
     }
 
     pub fn run(args: ViewArgs) -> anyhow::Result<()> {
-        let size = parse_size(&args.size)?;
+        let (size, persist_window) = window_size(args.size.as_deref(), args.fresh)?;
         // A bad weights file is refused here, before the window opens.
         let live_model = match &args.weights {
             Some(path) => Some(Arc::new(LiveModel::load(path, args.logit_adjust, args.trace_stride)?)),
@@ -135,7 +167,8 @@ mod desktop {
                 .with_title("hpano viewer")
                 .with_inner_size(size)
                 .with_drag_and_drop(true),
-            renderer: eframe::Renderer::Wgpu,
+            renderer: args.renderer.into(),
+            persist_window,
             ..Default::default()
         };
         eframe::run_native(
@@ -156,6 +189,14 @@ mod desktop {
             assert!(parse_size("800").is_err());
             assert!(parse_size("0x500").is_err());
             assert!(parse_size("axb").is_err());
+        }
+
+        #[test]
+        fn a_size_asked_for_or_fresh_wins_over_the_remembered_one() {
+            assert_eq!(window_size(None, false).unwrap(), ([1600.0, 1000.0], true));
+            assert_eq!(window_size(Some("800x500"), false).unwrap(), ([800.0, 500.0], false));
+            assert_eq!(window_size(None, true).unwrap(), ([1600.0, 1000.0], false));
+            assert!(window_size(Some("0x0"), false).is_err());
         }
     }
 }

@@ -32,14 +32,15 @@ impl Playback {
             return None;
         }
         let end = timeline.seconds_of(timeline.len() - 1);
+        // Looping, the last frame is shown for one mean frame period too before the first comes back.
+        let period = if timeline.len() > 1 { end / (timeline.len() - 1) as f64 } else { 0.0 };
+        let span = end + period;
         self.clock_s += dt_s.min(0.25) * self.speed as f64;
-        if self.clock_s > end {
-            if self.loop_at_end {
-                self.clock_s = 0.0;
-            } else {
-                self.clock_s = end;
-                self.playing = false;
-            }
+        if self.loop_at_end && self.clock_s >= span {
+            self.clock_s = if span > 0.0 { self.clock_s.rem_euclid(span) } else { 0.0 };
+        } else if !self.loop_at_end && self.clock_s > end {
+            self.clock_s = end;
+            self.playing = false;
         }
         let first = *timeline.stamps_ns.first()?;
         let at = first + (self.clock_s * 1e9) as u64;
@@ -71,6 +72,14 @@ pub fn keyboard(ui: &Ui, playback: &mut Playback, timeline: &Timeline) -> Option
         }
         None
     })
+}
+
+/// "decoding" with dots that step four times a second. egui's spinner asks for a new pass every frame: on a
+/// software renderer those passes take the cores the frame's decode needs, and the frame comes later.
+fn decoding_indicator(ui: &mut Ui) {
+    let step = (ui.input(|i| i.time) * 4.0) as usize % 4;
+    ui.weak(format!("decoding{:<3}", ".".repeat(step)));
+    ui.ctx().request_repaint_after(std::time::Duration::from_millis(250));
 }
 
 /// Draws the bar; returns the frame the user asked for (click, drag, buttons).
@@ -121,7 +130,7 @@ pub fn ui(
             timeline.len()
         ));
         if loading {
-            ui.spinner();
+            decoding_indicator(ui);
         }
     });
     // Scrub strip: a row of ticks per topic under a frame cursor.
@@ -193,7 +202,9 @@ mod tests {
         assert_eq!(p.advance(&timeline, 0.1), Some(2));
         assert_eq!(p.advance(&timeline, 0.1), Some(4));
         p.clock_s = 0.85;
-        assert_eq!(p.advance(&timeline, 0.05), Some(0), "past the end it loops");
+        assert_eq!(p.advance(&timeline, 0.05), Some(9), "the last frame is shown for its period too");
+        assert_eq!(p.advance(&timeline, 0.05), Some(0), "then it loops");
+        assert!((p.clock_s - 0.05).abs() < 1e-9, "keeping the time past the end: {}", p.clock_s);
         p.loop_at_end = false;
         p.clock_s = 0.85;
         assert_eq!(p.advance(&timeline, 0.05), Some(9));

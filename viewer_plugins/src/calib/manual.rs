@@ -205,7 +205,7 @@ impl CalibPlugin {
         let height = (ui.available_height() - 20.0).max(60.0);
         let (response, mapping, painter) =
             image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref());
-        paint_dots(&painter, &mapping, &d.dots, settings.point_size);
+        paint_dots(&painter, &mapping, egui::Id::unique("calib manual dots"), &d.dots, settings.point_size);
         let hint =
             "J/L yaw · I/K pitch · U/O roll · Alt: translate y/z/x · Shift: coarse · Ctrl+Z/Y undo/redo";
         let readout = match response.hover_pos() {

@@ -178,7 +178,13 @@ impl CalibPlugin {
         let texture = ctx.textures.pano(ui.ctx(), frame);
         let (response, mapping, painter) =
             image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref());
-        paint_dots(&painter, &mapping, &d.dots, self.settings.point_size.min(2.0));
+        paint_dots(
+            &painter,
+            &mapping,
+            egui::Id::unique("calib pair dots"),
+            &d.dots,
+            self.settings.point_size.min(2.0),
+        );
         paint_pairs_on_panorama(&painter, &mapping, &d.pairs);
         let state = &mut self.session.pairs;
         if let Some((u, v)) = state.pending_pixel {

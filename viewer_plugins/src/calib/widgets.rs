@@ -32,8 +32,14 @@ pub(super) fn image_view(
 }
 
 /// The overlay dots as squares of side `size`.
-pub(super) fn paint_dots(painter: &egui::Painter, mapping: &PanoMapping, dots: &[OverlayDot], size: f32) {
-    pano_view::paint_squares(painter, mapping, dots.iter().map(|d| (d.u, d.v, d.color)), size);
+pub(super) fn paint_dots(
+    painter: &egui::Painter,
+    mapping: &PanoMapping,
+    id: egui::Id,
+    dots: &[OverlayDot],
+    size: f32,
+) {
+    pano_view::paint_squares(painter, mapping, id, dots.iter().map(|d| (d.u, d.v, d.color)), size);
 }
 
 /// The texture under the dots in `mode` (the panorama, its edges or its grey), `None` without an image.

@@ -19,6 +19,8 @@ pub struct BenchPlan {
     /// Seconds of playback at 1x (0: none).
     pub playback_s: f64,
     pub json: bool,
+    /// The window's renderer (`--renderer`), as reported.
+    pub renderer: &'static str,
 }
 
 /// Idle UI frames measured (continuous repaint, nothing changing).
@@ -33,12 +35,14 @@ const PHASE_TIMEOUT_S: f64 = 30.0;
 enum Phase {
     /// Until the first frame is on screen.
     Opening,
-    /// Seek `k` asked for `index` at `at`; `painted` once a UI pass drew it (timed at the next pass).
+    /// Seek `k` asked for `index` at `at`; `painted` once a UI pass drew it (timed at the next pass);
+    /// `cold`: the frame was not in the cache at the click.
     Seeking {
         k: usize,
         index: usize,
         at: Instant,
         painted: bool,
+        cold: bool,
     },
     Zooming {
         at: Instant,
@@ -62,17 +66,28 @@ pub struct BenchReport {
     pub pano_size: [u32; 2],
     pub cores: usize,
     pub workers: usize,
+    /// `glow` or `wgpu` (`--renderer`).
+    pub renderer: String,
+    /// Every seek, click -> frame drawn, ms.
     pub scrub: Option<Latencies>,
+    /// The seeks to a frame not in the cache at the click (the prefetch around the cursor fills the cache of
+    /// a short recording, after which the seeks find their frame decoded), ms.
+    pub scrub_cold: Option<Latencies>,
+    /// The loader's work on those frames (read, panorama decoded at the scale, scan, de-skew), ms.
+    pub scrub_cold_decode_ms: Option<Latencies>,
+    /// CPU time of the UI pass that drew each seeked frame (its drawables made, textures uploaded), ms.
+    pub scrub_draw_cpu_ms: Option<Latencies>,
     /// Width of the panoramas decoded for the view, px (the DCT scale the panel's size picked).
     pub decoded_width: u32,
     pub decode_denominator: u32,
     /// Click -> full-resolution frame drawn after zooming in, ms.
     pub zoom_full_resolution_ms: Option<f64>,
     pub zoom_width: u32,
-    /// CPU time of an idle UI frame (eframe's `cpu_usage`: UI, tessellation and the renderer's submit), ms.
+    /// CPU time of an idle UI frame (eframe's `cpu_usage`: UI, tessellation and handing the frame to the
+    /// renderer; not the rasterizing that a software renderer does on its own threads), ms.
     pub idle_frame_ms: Option<Latencies>,
-    /// Wall time from one idle UI pass to the next with continuous repaint (rendering by lavapipe and the
-    /// present included), ms.
+    /// Wall time from one idle UI pass to the next with continuous repaint (the renderer's drawing, by the
+    /// CPU under Mesa's llvmpipe or lavapipe, and the present included), ms.
     pub idle_frame_interval_ms: Option<Latencies>,
     pub playback: Option<PlaybackReport>,
     /// The same decoder's full-size decode of the seeked frames' panoramas in this run, ms (median).
@@ -108,6 +123,8 @@ pub struct PlaybackReport {
     pub drawn_on_time: usize,
     /// Frames the cursor passed that were never drawn.
     pub dropped: usize,
+    /// Their indices, in the order they were due.
+    pub dropped_frames: Vec<usize>,
     /// UI frames in the playback, and the longest gap between two, ms.
     pub ui_frames: usize,
     pub longest_ui_gap_ms: f64,
@@ -120,6 +137,9 @@ pub(super) struct Bench {
     phase_started: Instant,
     rng: u64,
     seek_ms: Vec<f64>,
+    cold_ms: Vec<f64>,
+    cold_decode_ms: Vec<f64>,
+    draw_cpu_ms: Vec<f64>,
     idle_ms: Vec<f64>,
     /// Wall time between idle UI passes (continuous repaint), ms.
     idle_interval_ms: Vec<f64>,
@@ -139,6 +159,9 @@ impl Bench {
             phase_started: Instant::now(),
             rng: 0x5eed_1234_abcd_0001,
             seek_ms: Vec::new(),
+            cold_ms: Vec::new(),
+            cold_decode_ms: Vec::new(),
+            draw_cpu_ms: Vec::new(),
             idle_ms: Vec::new(),
             idle_interval_ms: Vec::new(),
             slots: Slots::default(),
@@ -180,14 +203,22 @@ impl ViewerApp {
                     self.start_seeks(&mut bench, ctx);
                 }
             }
-            Phase::Seeking { k, at, painted: true, .. } => {
-                bench.seek_ms.push(now.duration_since(at).as_secs_f64() * 1e3);
+            Phase::Seeking { k, at, painted: true, cold, .. } => {
+                let ms = now.duration_since(at).as_secs_f64() * 1e3;
+                bench.seek_ms.push(ms);
+                bench.draw_cpu_ms.extend(cpu_ms);
+                if cold && let Some(session) = &self.session {
+                    bench.cold_ms.push(ms);
+                    bench.cold_decode_ms.push(session.last_decode_ms);
+                }
                 if k + 1 < bench.plan.seeks {
+                    // As a click: this pass moves the cursor; the frame's decode wakes the window (a cached
+                    // frame is drawn by this very pass).
                     self.seek_random(&mut bench, k + 1);
                 } else {
                     self.start_zoom(&mut bench);
+                    ctx.request_repaint();
                 }
-                ctx.request_repaint();
             }
             Phase::Zooming { at, painted: true } => {
                 bench.report.zoom_full_resolution_ms = Some(now.duration_since(at).as_secs_f64() * 1e3);
@@ -277,23 +308,26 @@ impl ViewerApp {
             self.seek_random(bench, 0);
         } else {
             self.start_playback(bench);
+            ctx.request_repaint();
         }
-        ctx.request_repaint();
     }
 
     /// Seek `k`: a frame not in the cache when there is one (a cold seek, as a click far away is).
     fn seek_random(&mut self, bench: &mut Bench, k: usize) {
         let len = self.timeline.len();
         let mut index = bench.random(len);
+        let mut cold = false;
         if let Some(session) = &self.session {
             for _ in 0..64 {
-                if !session.cache.contains(index) && index != self.timeline.current {
+                cold = !session.cache.contains(index);
+                if cold && index != self.timeline.current {
                     break;
                 }
                 index = bench.random(len);
             }
+            cold = !session.cache.contains(index);
         }
-        bench.phase = Phase::Seeking { k, index, at: Instant::now(), painted: false };
+        bench.phase = Phase::Seeking { k, index, at: Instant::now(), painted: false, cold };
         bench.phase_started = Instant::now();
         self.seek(index);
     }
@@ -334,11 +368,15 @@ impl ViewerApp {
     fn finish_bench(&mut self, mut bench: Bench, ctx: &egui::Context) {
         let report = &mut bench.report;
         report.scrub = Latencies::of(std::mem::take(&mut bench.seek_ms));
+        report.scrub_cold = Latencies::of(std::mem::take(&mut bench.cold_ms));
+        report.scrub_cold_decode_ms = Latencies::of(std::mem::take(&mut bench.cold_decode_ms));
+        report.scrub_draw_cpu_ms = Latencies::of(std::mem::take(&mut bench.draw_cpu_ms));
         report.idle_frame_ms = Latencies::of(std::mem::take(&mut bench.idle_ms));
         report.idle_frame_interval_ms = Latencies::of(std::mem::take(&mut bench.idle_interval_ms));
         report.frames = self.timeline.len();
         report.cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         report.workers = self.startup.workers;
+        report.renderer = bench.plan.renderer.to_owned();
         if let Some(session) = &self.session {
             report.recording = session.info.name.clone();
             let frames: Vec<Arc<ViewFrame>> = (0..self.timeline.len())
@@ -371,6 +409,7 @@ fn playback_report(bench: &Bench, seconds: f64) -> PlaybackReport {
         frames_due: slots.due,
         drawn_on_time: slots.on_time,
         dropped: slots.due - slots.on_time,
+        dropped_frames: slots.dropped,
         ui_frames: bench.ui_frames,
         longest_ui_gap_ms: bench.longest_gap_ms,
     }
@@ -384,6 +423,8 @@ struct Slots {
     open: Option<(usize, bool)>,
     due: usize,
     on_time: usize,
+    /// The frames due and not drawn, in order.
+    dropped: Vec<usize>,
 }
 
 impl Slots {
@@ -395,7 +436,9 @@ impl Slots {
                 self.close();
                 // The frames strictly between the last slot and this one (forward, across the loop).
                 let len = len.max(1);
-                self.due += (current + len - at - 1) % len;
+                let skipped = (current + len - at - 1) % len;
+                self.due += skipped;
+                self.dropped.extend((1..=skipped).map(|k| (at + k) % len));
                 self.open = Some((current, false));
             }
             None => self.open = Some((current, false)),
@@ -408,9 +451,12 @@ impl Slots {
     }
 
     fn close(&mut self) {
-        if let Some((_, shown)) = self.open.take() {
+        if let Some((at, shown)) = self.open.take() {
             self.due += 1;
             self.on_time += usize::from(shown);
+            if !shown {
+                self.dropped.push(at);
+            }
         }
     }
 }
@@ -424,8 +470,8 @@ fn print_report(report: &BenchReport, json: bool) {
         return;
     }
     println!(
-        "{} ({} frames, {}x{})",
-        report.recording, report.frames, report.pano_size[0], report.pano_size[1]
+        "{} ({} frames, {}x{}, drawn by {})",
+        report.recording, report.frames, report.pano_size[0], report.pano_size[1], report.renderer
     );
     if let Some(s) = &report.scrub {
         println!(
@@ -436,6 +482,18 @@ fn print_report(report: &BenchReport, json: bool) {
             s.max,
             report.decoded_width,
             report.decode_denominator
+        );
+    }
+    if let (Some(s), Some(d)) = (&report.scrub_cold, &report.scrub_cold_decode_ms) {
+        println!(
+            "scrub, frames not cached at the click: {} seeks, p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; their \
+             decode p50 {:.1} ms, p95 {:.1} ms",
+            s.ms.len(),
+            s.p50,
+            s.p95,
+            s.max,
+            d.p50,
+            d.p95
         );
     }
     if let Some(ms) = report.zoom_full_resolution_ms {
@@ -481,6 +539,7 @@ mod tests {
         slots.pass(1, Some(1), 10); // 9 never drawn, 0 jumped over, 1 drawn at once
         slots.close();
         assert_eq!((slots.due, slots.on_time), (4, 2));
+        assert_eq!(slots.dropped, [9, 0]);
     }
 
     #[test]

@@ -150,7 +150,14 @@ impl ViewerApp {
             order.extend((1..=AROUND_CURSOR).filter_map(|k| current.checked_sub(k)));
         }
         let wishes = wishes(&session.cache, current, &order, self.pano_need, playback.playing);
-        session.loader.want(wishes);
+        // Paused, the frame on screen is urgent and the neighbours wait for a free worker; playing, the
+        // frames ahead are what is needed next and take every worker.
+        let urgent = if playback.playing {
+            wishes.len()
+        } else {
+            wishes.iter().take_while(|w| w.index == current).count()
+        };
+        session.loader.want(wishes, urgent);
         if let Some(frame) = session.cache.get(current) {
             session.shown = Some(frame);
         }
