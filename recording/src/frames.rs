@@ -237,6 +237,34 @@ impl Panorama {
         }
     }
 
+    /// The RGB pixels of `rect` (full-size px) at 1/d of full size, d as in [`Self::to_rgb8_scaled`]: see
+    /// [`image_decode::decode_rgb8_region`] (a raw panorama is box-downscaled, then cut).
+    pub fn to_rgb8_region(
+        &self,
+        wanted_width: u32,
+        rect: image_decode::PixelRect,
+    ) -> Result<image_decode::RegionRgb8> {
+        match self {
+            Panorama::Compressed { format, data, .. } => image_decode::decode_rgb8_region(
+                &CompressedImage { header: Default::default(), format: format.clone(), data },
+                wanted_width,
+                rect,
+            ),
+            Panorama::Raw(image) => {
+                let denominator = image_decode::jpeg_scale_for(image.width, wanted_width);
+                let scaled = rect.scaled(image.width, image.height, denominator).ok_or_else(|| {
+                    Error::InvalidValue {
+                        what: format!("image region (inside the {} x {} image)", image.width, image.height),
+                        value: format!("{rect:?}"),
+                    }
+                })?;
+                let whole = image_decode::box_downscale(image, denominator)?;
+                let pixels = image_decode::crop(&whole, scaled)?;
+                Ok(image_decode::RegionRgb8 { image: pixels, rect: scaled, denominator, decoder: "raw" })
+            }
+        }
+    }
+
     /// RGB pixels at 1/d of full size, d = [`image_decode::jpeg_scale_for`]`(width, wanted_width)` (at least
     /// `wanted_width` wide where the panorama is): see [`image_decode::decode_rgb8_scaled`]. A raw panorama
     /// is box-downscaled (decoder `"raw"`).
@@ -310,14 +338,24 @@ impl Frame {
     }
 }
 
-/// Loads and decodes frame `index`. The panorama must decode; the other parts degrade to warnings.
-pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: &TfBuffer) -> Result<Frame> {
+/// Only the panorama of frame `index` (its message read and checked, nothing decoded): what a sharper decode
+/// of a frame already shown needs.
+pub fn load_panorama(recording: &Recording, frames: &FrameIndex, index: usize) -> Result<Panorama> {
     let entry = frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
         what: "frame index".into(),
         value: format!("{index} of {}", frames.entries.len()),
     })?;
-    let raw = recording.read(&entry.pano)?;
-    let (pano, header) = match decode(&raw)? {
+    Ok(read_panorama(recording, frames, &entry.pano)?.0)
+}
+
+/// The panorama message `message` as a [`Panorama`], with its header.
+fn read_panorama(
+    recording: &Recording,
+    frames: &FrameIndex,
+    message: &MessageRef,
+) -> Result<(Panorama, Header)> {
+    let raw = recording.read(message)?;
+    Ok(match decode(&raw)? {
         Decoded::CompressedImage(image) => {
             let (width, height) = image_decode::image_size(&image)?;
             let pano = Panorama::Compressed {
@@ -335,7 +373,16 @@ pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: 
                 value: format!("expected an image, found {}", decoded_kind(&other)),
             });
         }
-    };
+    })
+}
+
+/// Loads and decodes frame `index`. The panorama must decode; the other parts degrade to warnings.
+pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: &TfBuffer) -> Result<Frame> {
+    let entry = frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
+        what: "frame index".into(),
+        value: format!("{index} of {}", frames.entries.len()),
+    })?;
+    let (pano, header) = read_panorama(recording, frames, &entry.pano)?;
     let mut frame = Frame::new(index, entry.stamp_ns, header, pano);
     let offset = |stamp_ns: u64| stamp_ns as i64 - frame.pano_stamp_ns as i64;
     if let Some(paired) = entry.lidar {

@@ -334,6 +334,166 @@ pub fn decode_jpeg_with(backend: JpegBackend, data: &[u8], denominator: u32) -> 
     decoded.map_err(|reason| Error::ImageDecode { format: format!("JPEG ({})", backend.name()), reason })
 }
 
+/// A rectangle of an image, px: columns `x..x + width`, rows `y..y + height`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PixelRect {
+    pub x: u32,
+    pub y: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl PixelRect {
+    /// The pixels of an image `width` x `height` scaled by 1/`denominator` (`ceil` sizes) that cover this
+    /// rectangle of the full-size image, clipped to the image; `None` when nothing of it is inside.
+    pub fn scaled(&self, width: u32, height: u32, denominator: u32) -> Option<PixelRect> {
+        let d = u64::from(denominator.max(1));
+        let clip = |start: u32, len: u32, side: u32| {
+            let end = (u64::from(start) + u64::from(len)).min(u64::from(side));
+            let (first, last) = (u64::from(start) / d, end.div_ceil(d));
+            (u64::from(start) < end).then(|| (first as u32, (last - first) as u32))
+        };
+        let (x, w) = clip(self.x, self.width, width)?;
+        let (y, h) = clip(self.y, self.height, height)?;
+        Some(PixelRect { x, y, width: w, height: h })
+    }
+}
+
+/// A rectangle of an image decoded at 1/`denominator` of its full size.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RegionRgb8 {
+    /// The rectangle's pixels, `rect.width` x `rect.height`.
+    pub image: Rgb8Image,
+    /// Where they lie in the image scaled by 1/`denominator` (`ceil(width / d)` x `ceil(height / d)` px).
+    pub rect: PixelRect,
+    pub denominator: u32,
+    /// `"libjpeg-turbo"` (a JPEG decoded only where the rectangle is) or the decoder of a whole-image
+    /// [`decode_rgb8_scaled`] the rectangle was cut from.
+    pub decoder: &'static str,
+}
+
+/// Decodes the part of `image` that covers `full_rect` (full-size px; clipped to the image) at
+/// 1/d, d = [`jpeg_scale_for`]`(width, wanted_width)`.
+///
+/// A JPEG goes natively through libjpeg-turbo's libjpeg API: rows above the rectangle are skipped (Huffman
+/// only), only the iMCU columns holding it are transformed, decoding stops after its last row. So a
+/// rectangle in the top half of a 7680 x 3840 panorama costs a fraction of a full decode. Where that refuses
+/// (CMYK, other formats, the browser build) the whole image is decoded at 1/d ([`decode_rgb8_scaled`]) and
+/// the rectangle cut out of it.
+pub fn decode_rgb8_region(
+    image: &CompressedImage<'_>,
+    wanted_width: u32,
+    full_rect: PixelRect,
+) -> Result<RegionRgb8> {
+    let format = compressed_format(image)?;
+    let (width, height) = image_size(image)?;
+    let denominator = jpeg_scale_for(width, wanted_width);
+    let rect = full_rect.scaled(width, height, denominator).ok_or_else(|| Error::InvalidValue {
+        what: format!("image region (inside the {width} x {height} image)"),
+        value: format!("{full_rect:?}"),
+    })?;
+    if format == CompressedFormat::Jpeg
+        && let Ok(pixels) = region::decode(image.data, denominator, rect)
+    {
+        return Ok(RegionRgb8 {
+            image: pixels,
+            rect,
+            denominator,
+            decoder: JpegBackend::LibjpegTurbo.name(),
+        });
+    }
+    let whole = decode_rgb8_scaled(image, wanted_width)?;
+    Ok(RegionRgb8 { image: crop(&whole.image, rect)?, rect, denominator, decoder: whole.decoder })
+}
+
+/// The pixels of `rect` (inside `image`).
+pub fn crop(image: &Rgb8Image, rect: PixelRect) -> Result<Rgb8Image> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let inside = u64::from(rect.x) + u64::from(rect.width) <= w as u64
+        && u64::from(rect.y) + u64::from(rect.height) <= h as u64;
+    if image.data.len() != w * h * 3 || !inside {
+        return Err(Error::InvalidValue {
+            what: format!("crop of an RGB8 image of {w} x {h} px ({} bytes)", image.data.len()),
+            value: format!("{rect:?}"),
+        });
+    }
+    let (x, width) = (rect.x as usize * 3, rect.width as usize * 3);
+    let rows = image.data.chunks_exact(w * 3).skip(rect.y as usize).take(rect.height as usize);
+    let data = rows.flat_map(|row| &row[x..x + width]).copied().collect();
+    Ok(Rgb8Image { width: rect.width, height: rect.height, data })
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+mod region {
+    use std::ffi::{CStr, c_char, c_int, c_uint, c_ulong};
+
+    use super::{MAX_PIXELS, PixelRect, Rgb8Image};
+
+    unsafe extern "C" {
+        /// `src/jpeg_region.c` (compiled by build.rs against libjpeg62-turbo).
+        fn hp_jpeg_decode_region(
+            data: *const u8,
+            len: c_ulong,
+            denom: c_uint,
+            x: c_uint,
+            y: c_uint,
+            w: c_uint,
+            h: c_uint,
+            out: *mut u8,
+            out_len: c_ulong,
+            out_size: *mut c_uint,
+            message: *mut c_char,
+            message_len: usize,
+        ) -> c_int;
+    }
+
+    /// `rect` of the JPEG scaled by 1/`denominator`, through libjpeg (the C side checks it lies inside).
+    pub(super) fn decode(data: &[u8], denominator: u32, rect: PixelRect) -> Result<Rgb8Image, String> {
+        let pixels = u64::from(rect.width) * u64::from(rect.height);
+        if pixels == 0 || pixels > MAX_PIXELS {
+            return Err(format!("region of {} x {} px", rect.width, rect.height));
+        }
+        let mut out = vec![0u8; pixels as usize * 3];
+        let mut size = [0 as c_uint; 2];
+        let mut message = [0 as c_char; 200];
+        // SAFETY: every pointer is valid for the length passed with it; the C side writes at most
+        // `out.len()` bytes to `out`, two values to `size` and a NUL-terminated string within `message`,
+        // and returns (libjpeg's errors longjmp inside C, never across this call).
+        let status = unsafe {
+            hp_jpeg_decode_region(
+                data.as_ptr(),
+                data.len() as c_ulong,
+                denominator,
+                rect.x,
+                rect.y,
+                rect.width,
+                rect.height,
+                out.as_mut_ptr(),
+                out.len() as c_ulong,
+                size.as_mut_ptr(),
+                message.as_mut_ptr(),
+                message.len(),
+            )
+        };
+        if status != 0 {
+            // SAFETY: the C side NUL-terminates within the buffer (it was zeroed, and strncpy leaves the
+            // last byte 0).
+            let reason = unsafe { CStr::from_ptr(message.as_ptr()) };
+            return Err(reason.to_string_lossy().into_owned());
+        }
+        Ok(Rgb8Image { width: rect.width, height: rect.height, data: out })
+    }
+}
+
+#[cfg(target_arch = "wasm32")]
+mod region {
+    use super::{PixelRect, Rgb8Image};
+
+    pub(super) fn decode(_: &[u8], _: u32, _: PixelRect) -> Result<Rgb8Image, String> {
+        Err("libjpeg is not part of the browser build".to_owned())
+    }
+}
+
 /// The output size of a decode at 1/`denominator`, px.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct ScaledSize {
@@ -746,6 +906,64 @@ mod tests {
         }
     }
     const LUMA_MEAN_ABS: f64 = 1.0;
+
+    #[test]
+    fn a_full_size_rectangle_scales_to_the_pixels_covering_it() {
+        let rect = |x, y, width, height| PixelRect { x, y, width, height };
+        // 645 x 323 at 1/8 is 81 x 41: columns 10..27 lie in scaled columns 1..4, rows 0..8 in row 0.
+        assert_eq!(rect(10, 0, 17, 8).scaled(645, 323, 8), Some(rect(1, 0, 3, 1)));
+        // Clipped at the right and bottom edges; the last scaled pixel covers the image's end.
+        assert_eq!(rect(640, 320, 100, 100).scaled(645, 323, 8), Some(rect(80, 40, 1, 1)));
+        assert_eq!(rect(0, 0, 645, 323).scaled(645, 323, 1), Some(rect(0, 0, 645, 323)));
+        assert_eq!(rect(645, 0, 10, 10).scaled(645, 323, 2), None);
+        assert_eq!(rect(5, 5, 0, 10).scaled(645, 323, 2), None);
+        assert_eq!(rect(u32::MAX, 0, u32::MAX, 1).scaled(645, 323, 1), None);
+    }
+
+    #[test]
+    fn a_region_decode_is_the_same_rectangle_of_the_whole_decode() {
+        let pattern = test_pattern(645, 323);
+        let rect = |x, y, width, height| PixelRect { x, y, width, height };
+        // Unaligned to the 8 / 16 px iMCU, at the corners, across the middle, the whole image.
+        let rects =
+            [rect(0, 0, 37, 21), rect(100, 50, 333, 117), rect(600, 290, 200, 200), rect(0, 0, 645, 323)];
+        for (sampling, jpeg) in test_jpegs(&pattern) {
+            let image = compressed("jpeg", &jpeg);
+            for denominator in JPEG_SCALE_DENOMINATORS {
+                let whole =
+                    decode_rgb8_scaled(&image, 645usize.div_ceil(denominator as usize) as u32).unwrap();
+                assert_eq!(whole.denominator, denominator);
+                for full_rect in rects {
+                    let case = format!("{sampling} 1/{denominator} {full_rect:?}");
+                    let region = decode_rgb8_region(&image, whole.image.width, full_rect).unwrap();
+                    let expected = full_rect.scaled(645, 323, denominator).unwrap();
+                    assert_eq!((region.rect, region.denominator), (expected, denominator), "{case}");
+                    if cfg!(not(target_arch = "wasm32")) {
+                        assert_eq!(region.decoder, "libjpeg-turbo", "{case}");
+                    }
+                    let cut = crop(&whole.image, expected).unwrap();
+                    assert_eq!((region.image.width, region.image.height), (cut.width, cut.height), "{case}");
+                    let worst = region.image.data.iter().zip(&cut.data).map(|(a, b)| a.abs_diff(*b)).max();
+                    assert_eq!(worst, Some(0), "{case}: largest difference from the whole decode");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_region_outside_the_image_or_of_broken_data_is_an_error() {
+        let pattern = test_pattern(64, 32);
+        let jpeg = encode_jpeg(64, 32, &pattern.data, image::ExtendedColorType::Rgb8);
+        let outside = PixelRect { x: 64, y: 0, width: 8, height: 8 };
+        let err = decode_rgb8_region(&compressed("jpeg", &jpeg), 64, outside).unwrap_err();
+        assert!(matches!(err, Error::InvalidValue { .. }), "{err}");
+        let inside = PixelRect { x: 0, y: 0, width: 64, height: 32 };
+        for cut in [jpeg.len() / 2, 200, 4] {
+            let result = decode_rgb8_region(&compressed("jpeg", &jpeg[..cut]), 64, inside);
+            assert!(result.is_err(), "truncated to {cut} bytes: {result:?}");
+        }
+        assert_eq!(crop(&pattern, PixelRect { x: 60, y: 0, width: 8, height: 1 }).ok(), None);
+    }
 
     #[test]
     fn scaled_jpeg_matches_box_downscaled_full_decode() {

@@ -59,7 +59,16 @@ impl PanoMapping {
         let fit = (self.rect.width() / self.size.x).min(self.rect.height() / self.size.y).max(1e-6);
         let px =
             |scale: f32| (self.size.x * scale * pixels_per_point).round().clamp(1.0, u32::MAX as f32) as u32;
-        crate::texture::PanoNeed { fit_px: px(fit), shown_px: px(self.scale.max(fit)) }
+        let half = self.rect.size() / self.scale / 2.0;
+        let visible = Rect::from_min_max(
+            pos2(self.centre_px.x - half.x, (self.centre_px.y - half.y).max(0.0)),
+            pos2(self.centre_px.x + half.x, (self.centre_px.y + half.y).min(self.size.y)),
+        );
+        crate::texture::PanoNeed {
+            fit_px: px(fit),
+            shown_px: px(self.scale.max(fit)),
+            visible: Some(visible),
+        }
     }
 
     /// The copies k (u + k W) that intersect the view.
@@ -101,8 +110,14 @@ pub fn interact(ui: &Ui, response: &Response, pano_size: [u32; 2], view: &mut Pa
 }
 
 /// Paints the dark backdrop and the image once per wrap copy in view (a grey placeholder without a texture),
-/// and notes how many physical pixels wide the view shows the panorama (the app decodes at that size).
-pub fn paint_image(painter: &Painter, mapping: &PanoMapping, texture: Option<&TextureHandle>) {
+/// the sharper `detail` rectangle (recorded-panorama px) over it, and notes how many physical pixels wide
+/// the view shows the panorama and which part (the app decodes at that size, and that part sharper).
+pub fn paint_image(
+    painter: &Painter,
+    mapping: &PanoMapping,
+    texture: Option<&TextureHandle>,
+    detail: Option<&(TextureHandle, Rect)>,
+) {
     crate::texture::note_pano_need(painter.ctx(), mapping.need(painter.ctx().pixels_per_point()));
     painter.rect_filled(mapping.rect, 0.0, Color32::from_gray(20));
     for k in mapping.copies() {
@@ -123,6 +138,14 @@ pub fn paint_image(painter: &Painter, mapping: &PanoMapping, texture: Option<&Te
             None => {
                 painter.rect_filled(image_rect, 0.0, Color32::from_gray(40));
             }
+        }
+        if let Some((texture, rect)) = detail {
+            let screen = Rect::from_two_pos(
+                mapping.to_screen(offset + rect.min.x, rect.min.y),
+                mapping.to_screen(offset + rect.max.x, rect.max.y),
+            );
+            let uv = Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0));
+            painter.image(texture.id(), screen, uv, Color32::WHITE);
         }
     }
 }
@@ -322,10 +345,21 @@ mod tests {
         // An 800 x 500 point panel on a 5760 x 2880 panorama: fitted by width, 800 points = 1600 px at 2x.
         let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(800.0, 500.0));
         let fitted = PanoMapping::new(rect, [5760, 2880], &PanoView::default());
-        assert_eq!(fitted.need(2.0), crate::texture::PanoNeed { fit_px: 1600, shown_px: 1600 });
-        // Zoomed 4x: the visible part is shown at 4x the fitted size; a tall panel fits by height.
+        let near = |a: Option<Rect>, b: Rect| {
+            a.is_some_and(|a| (a.min - b.min).length() + (a.max - b.max).length() < 0.01)
+        };
+        let need = fitted.need(2.0);
+        assert_eq!((need.fit_px, need.shown_px), (1600, 1600));
+        assert!(near(need.visible, Rect::from_min_max(pos2(0.0, 0.0), pos2(5760.0, 2880.0))), "{need:?}");
+        // Zoomed 4x: the visible part (a quarter of each side, about the centre) is shown at 4x the fitted
+        // size; a tall panel fits by height.
         let zoomed = PanoMapping::new(rect, [5760, 2880], &PanoView { zoom: 4.0, centre: [0.5, 0.5] });
-        assert_eq!(zoomed.need(1.0), crate::texture::PanoNeed { fit_px: 800, shown_px: 3200 });
+        let need = zoomed.need(1.0);
+        assert_eq!((need.fit_px, need.shown_px), (800, 3200));
+        assert!(
+            near(need.visible, Rect::from_min_max(pos2(2160.0, 990.0), pos2(3600.0, 1890.0))),
+            "{need:?}"
+        );
         let tall = Rect::from_min_size(pos2(0.0, 0.0), vec2(800.0, 200.0));
         assert_eq!(PanoMapping::new(tall, [5760, 2880], &PanoView::default()).need(1.0).fit_px, 400);
     }

@@ -321,6 +321,7 @@ impl ViewerPlugin for PanoramaPlugin {
             return;
         };
         let texture = ctx.textures.pano(ui.ctx(), frame);
+        let detail = ctx.textures.pano_detail(ui.ctx(), frame);
         let settings = self.settings.clone();
         let mut view = self.view;
         let drawables = self.drawables(frame);
@@ -331,7 +332,7 @@ impl ViewerPlugin for PanoramaPlugin {
         pano_view::interact(ui, &response, drawables.pano_size, &mut view);
         let mapping = PanoMapping::new(rect, drawables.pano_size, &view);
         let painter = ui.painter_at(rect);
-        pano_view::paint_image(&painter, &mapping, texture.as_ref());
+        pano_view::paint_image(&painter, &mapping, texture.as_ref(), detail.as_ref());
         if texture.is_none() {
             let why = frame.pano_error.as_deref().unwrap_or("panorama not decoded");
             painter.text(

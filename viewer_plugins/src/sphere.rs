@@ -204,7 +204,10 @@ impl ViewerPlugin for SpherePlugin {
         let texture = ctx.textures.pano(ui.ctx(), frame);
         // The sphere shows about half the panorama's width across the view.
         let px = (2.0 * ui.available_width() * ui.ctx().pixels_per_point()).ceil() as u32;
-        crate::texture::note_pano_need(ui.ctx(), crate::texture::PanoNeed { fit_px: px, shown_px: px });
+        crate::texture::note_pano_need(
+            ui.ctx(),
+            crate::texture::PanoNeed { fit_px: px, shown_px: px, visible: None },
+        );
         let heads = self.drawables(frame).sda.num_heads as usize;
         let s = &mut self.settings;
         if s.heads_shown.len() < heads {

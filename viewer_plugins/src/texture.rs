@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use egui::{ColorImage, TextureHandle, TextureOptions};
+use egui::{ColorImage, Rect, TextureHandle, TextureOptions};
 
 use crate::view_frame::{ViewFrame, rgb_to_texture};
 
@@ -26,6 +26,15 @@ impl TextureCache {
         let image = frame.pano_image.as_ref()?;
         let version = frame.frame.stamp_ns ^ ((frame.texture_width() as u64) << 48);
         Some(self.get_or_upload(ctx, "pano", version, TextureOptions::LINEAR, || image.clone()))
+    }
+
+    /// The texture of `frame`'s sharper rectangle, with where it lies in recorded-panorama px.
+    pub fn pano_detail(&mut self, ctx: &egui::Context, frame: &ViewFrame) -> Option<(TextureHandle, Rect)> {
+        let detail = frame.detail.as_ref()?;
+        let version = Arc::as_ptr(detail) as u64 ^ frame.frame.stamp_ns;
+        let image = detail.image.clone();
+        let handle = self.get_or_upload(ctx, "pano detail", version, TextureOptions::LINEAR, || image);
+        Some((handle, detail.rect_px))
     }
 
     /// A texture for key `name` at `version`, made by `make` when the version changed. An image larger
@@ -60,16 +69,27 @@ impl TextureCache {
 
 /// How wide the views show the panorama this UI frame, in physical pixels of the whole 360-degree width:
 /// what the app decodes ahead (`fit_px`, at zoom 1) and for the frame on screen (`shown_px`, zoomed in).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// `visible`: the part of the panorama in view, in recorded-panorama px (columns may run past the seam).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PanoNeed {
     pub fit_px: u32,
     pub shown_px: u32,
+    pub visible: Option<Rect>,
 }
 
 impl PanoNeed {
-    /// The larger of two needs, field by field (several views show the panorama).
+    /// The larger of two needs, field by field (several views show the panorama; the visible parts are
+    /// joined).
     pub fn max(self, other: PanoNeed) -> PanoNeed {
-        PanoNeed { fit_px: self.fit_px.max(other.fit_px), shown_px: self.shown_px.max(other.shown_px) }
+        let visible = match (self.visible, other.visible) {
+            (Some(a), Some(b)) => Some(a.union(b)),
+            (a, b) => a.or(b),
+        };
+        PanoNeed {
+            fit_px: self.fit_px.max(other.fit_px),
+            shown_px: self.shown_px.max(other.shown_px),
+            visible,
+        }
     }
 }
 
@@ -121,9 +141,19 @@ mod tests {
     fn views_note_the_widest_need_and_the_app_takes_it_once() {
         let ctx = egui::Context::default();
         assert_eq!(take_pano_need(&ctx), None);
-        note_pano_need(&ctx, PanoNeed { fit_px: 1600, shown_px: 1600 });
-        note_pano_need(&ctx, PanoNeed { fit_px: 900, shown_px: 7200 });
-        assert_eq!(take_pano_need(&ctx), Some(PanoNeed { fit_px: 1600, shown_px: 7200 }));
+        let rect = |x0, y0, x1, y1| Some(Rect::from_min_max(egui::pos2(x0, y0), egui::pos2(x1, y1)));
+        note_pano_need(
+            &ctx,
+            PanoNeed { fit_px: 1600, shown_px: 1600, visible: rect(0.0, 0.0, 5760.0, 2880.0) },
+        );
+        note_pano_need(
+            &ctx,
+            PanoNeed { fit_px: 900, shown_px: 7200, visible: rect(-10.0, 5.0, 20.0, 3000.0) },
+        );
+        assert_eq!(
+            take_pano_need(&ctx),
+            Some(PanoNeed { fit_px: 1600, shown_px: 7200, visible: rect(-10.0, 0.0, 5760.0, 3000.0) })
+        );
         assert_eq!(take_pano_need(&ctx), None);
     }
 }

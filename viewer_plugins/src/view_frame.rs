@@ -3,11 +3,13 @@
 
 use std::sync::Arc;
 
-use egui::{Color32, ColorImage};
+use egui::{Color32, ColorImage, Rect, pos2};
 use humanoidpano::metrics::ConfusionMatrix;
 use pipeline::compare::{self, CompareError};
 use recording::frames::Frame;
 use recording::msgs::BevMap;
+
+use crate::texture::PanoNeed;
 
 /// A frame as the plugins see it. Built once per frame time by the app's frame cache.
 #[derive(Clone, Debug)]
@@ -24,6 +26,40 @@ pub struct ViewFrame {
     pub deskewed_points: Option<Arc<Vec<humanoidpano::LidarPoint>>>,
     /// The JPEG scale the panorama was decoded at (1: full size; 2, 4, 8: that fraction of each side).
     pub decode_denominator: u32,
+    /// A sharper rectangle where a zoomed-in view looks (the app's loader decodes it in the background).
+    pub detail: Option<Arc<PanoDetail>>,
+}
+
+/// A rectangle of the panorama decoded sharper than the frame's texture: where a zoomed-in view looks
+/// (see `recording::image_decode::decode_rgb8_region`), drawn over the texture.
+#[derive(Debug)]
+pub struct PanoDetail {
+    /// Where it lies, in recorded-panorama px (inside the panorama).
+    pub rect_px: Rect,
+    pub image: Arc<ColorImage>,
+    /// The JPEG scale it was decoded at.
+    pub denominator: u32,
+}
+
+/// The part of `visible` (recorded-panorama px, columns possibly beyond the seam at 0 and W) a detail
+/// rectangle is decoded for: rows clipped to the panorama, columns wrapped into it; a view across the seam
+/// takes the wider side. `None` when nothing of the panorama is in view.
+pub fn visible_part(visible: Rect, pano_size: [u32; 2]) -> Option<Rect> {
+    let (width, height) = (pano_size[0].max(1) as f32, pano_size[1].max(1) as f32);
+    let shift = (visible.min.x / width).floor() * width;
+    let (mut x0, mut x1) = (visible.min.x - shift, visible.max.x - shift);
+    if x1 - x0 >= width {
+        (x0, x1) = (0.0, width);
+    } else if x1 > width {
+        // Across the seam: [x0, W) and [0, x1 - W).
+        if width - x0 >= x1 - width {
+            x1 = width;
+        } else {
+            (x0, x1) = (0.0, x1 - width);
+        }
+    }
+    let (y0, y1) = (visible.min.y.max(0.0), visible.max.y.min(height));
+    (x1 > x0 && y1 > y0).then(|| Rect::from_min_max(pos2(x0, y0), pos2(x1, y1)))
 }
 
 impl ViewFrame {
@@ -58,7 +94,25 @@ impl ViewFrame {
             pano_error,
             deskewed_points: None,
             decode_denominator: denominator,
+            detail: None,
         }
+    }
+
+    /// This frame with `detail` over its texture (the rest shared or copied).
+    pub fn with_detail(&self, detail: Arc<PanoDetail>) -> Self {
+        Self { detail: Some(detail), ..self.clone() }
+    }
+
+    /// Whether the views, needing `need`, show this frame as sharp as the recording allows where they look:
+    /// the texture is decoded at the scale the shown width calls for (or in full), or the detail rectangle
+    /// holds the visible part at that scale.
+    pub fn sharp_where_shown(&self, need: &PanoNeed) -> bool {
+        let wanted = recording::image_decode::jpeg_scale_for(self.pano_size[0], need.shown_px);
+        if self.is_full_resolution() || self.decode_denominator <= wanted {
+            return true;
+        }
+        let Some(visible) = need.visible.and_then(|v| visible_part(v, self.pano_size)) else { return true };
+        self.detail.as_ref().is_some_and(|d| d.denominator <= wanted && d.rect_px.contains_rect(visible))
     }
 
     /// What the frame holds, for the plugins' caches: its stamp, and whether it carries a prediction and an
@@ -100,7 +154,15 @@ impl ViewFrame {
         let deskewed =
             self.deskewed_points.as_ref().map_or(0, |p| p.len() * size_of::<humanoidpano::LidarPoint>());
         let bev = |m: &Option<BevMap>| m.as_ref().map_or(0, |m| m.cell_count() * 10);
-        image + compressed + scan + deskewed + bev(&self.frame.bev_gt) + bev(&self.frame.bev_pred) + 4096
+        let detail = self.detail.as_ref().map_or(0, |d| d.image.pixels.len() * 4);
+        image
+            + detail
+            + compressed
+            + scan
+            + deskewed
+            + bev(&self.frame.bev_gt)
+            + bev(&self.frame.bev_pred)
+            + 4096
     }
 }
 

@@ -73,6 +73,11 @@ pub struct ViewerApp {
     panorama_rect: Option<egui::Rect>,
     /// How wide the views showed the panorama last UI frame (what the loader decodes for).
     pano_need: viewer_plugins::texture::PanoNeed,
+    /// The frame the last UI pass drew (on screen now).
+    on_screen: Option<usize>,
+    /// The frames around the cursor wait for the current one to be on screen (see `schedule`): the next
+    /// pass posts them.
+    prefetch_held: bool,
     #[cfg(not(target_arch = "wasm32"))]
     bench: Option<bench::Bench>,
     /// `--weights`: the model predicting the frame shown, and what it predicted.
@@ -120,6 +125,8 @@ impl ViewerApp {
             jobs: Default::default(),
             panorama_rect: None,
             pano_need: frames::FIRST_NEED,
+            on_screen: None,
+            prefetch_held: false,
             #[cfg(not(target_arch = "wasm32"))]
             bench: startup.bench.map(bench::Bench::new),
             #[cfg(not(target_arch = "wasm32"))]
@@ -150,6 +157,7 @@ impl ViewerApp {
 
 impl eframe::App for ViewerApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
+        self.on_screen = self.session.as_ref().and_then(|s| s.shown.as_ref()).map(|f| f.frame.index);
         #[cfg(not(target_arch = "wasm32"))]
         self.bench_logic(ctx, _frame.info().cpu_usage.map(|s| s as f64 * 1e3));
         self.frame_logic(ctx);
@@ -192,7 +200,7 @@ impl ViewerApp {
             self.timeline.current = index;
         }
         if let Some(index) = self.timeline.seek_request.take() {
-            self.seek(index);
+            self.seek(ctx, index);
         }
         self.schedule();
         #[cfg(not(target_arch = "wasm32"))]
@@ -226,7 +234,7 @@ impl ViewerApp {
             }
         });
         if let Some(index) = seek {
-            self.seek(index);
+            self.seek(&ui.ctx().clone(), index);
         }
         self.status_panel(ui);
         #[cfg(not(target_arch = "wasm32"))]
@@ -248,20 +256,29 @@ impl ViewerApp {
             crate::web::frame_shown(&session.info.name, frame.frame.index, self.panorama_rect);
         }
         if let Some(index) = self.timeline.seek_request.take() {
-            self.seek(index);
+            self.seek(&ui.ctx().clone(), index);
         }
         if let Some(need) = viewer_plugins::texture::take_pano_need(ui.ctx()) {
             self.pano_need = need;
         }
+        if self.prefetch_held {
+            ui.ctx().request_repaint();
+        }
     }
 
-    fn seek(&mut self, index: usize) {
+    /// Moves the cursor to frame `index`; paused, waits a little for it to decode (see
+    /// `frames::SEEK_WAIT`) so that this pass draws it.
+    fn seek(&mut self, ctx: &egui::Context, index: usize) {
         if self.timeline.is_empty() {
             return;
         }
         self.timeline.current = index.min(self.timeline.len() - 1);
         self.persisted.playback.clock_s = self.timeline.seconds_of(self.timeline.current);
         self.schedule();
+        #[cfg(not(target_arch = "wasm32"))]
+        self.await_current(ctx);
+        #[cfg(target_arch = "wasm32")]
+        let _ = ctx;
     }
 }
 
@@ -404,8 +421,8 @@ mod tests {
         done(h.state())
     }
 
-    /// A panorama wider than the panel decodes at a DCT scale; zooming in swaps in the full-resolution decode
-    /// (made in the background: the window keeps stepping meanwhile).
+    /// A panorama wider than the panel decodes at a DCT scale; zooming in swaps in the part in view at full
+    /// resolution (decoded in the background: the window keeps stepping meanwhile).
     #[test]
     fn zooming_in_swaps_in_the_full_resolution_panorama() {
         let dir = tempfile::tempdir().unwrap();
@@ -438,13 +455,26 @@ mod tests {
         assert!(first.texture_width() >= need.fit_px && first.texture_width() < 2048);
         h.state_mut().set_pano_zoom(8.0);
         assert!(
-            step_until(&mut h, |app| shown(app).is_some_and(|f| f.is_full_resolution())),
+            step_until(&mut h, |app| app.pano_need.shown_px > 2048
+                && shown(app).is_some_and(|f| f.sharp_where_shown(&app.pano_need))),
             "the sharp decode arrives"
         );
         let sharp = shown(h.state()).unwrap();
-        assert_eq!((sharp.texture_width(), sharp.decode_denominator), (2048, 1));
+        let need = h.state().pano_need;
+        assert!(need.shown_px > 2048, "zoomed 8x: {need:?}");
         assert_eq!(sharp.frame.index, first.frame.index);
-        assert!(h.state().pano_need.shown_px > 2048, "zoomed 8x: {:?}", h.state().pano_need);
+        // The texture is the same; over it, the part in view (and a margin) at full resolution.
+        assert_eq!(sharp.texture_width(), first.texture_width());
+        let detail = sharp.detail.as_ref().expect("a sharper part");
+        assert_eq!(detail.denominator, 1);
+        let visible =
+            viewer_plugins::view_frame::visible_part(need.visible.unwrap(), sharp.pano_size).unwrap();
+        assert!(detail.rect_px.contains_rect(visible), "{:?} holds {visible:?}", detail.rect_px);
+        assert!(detail.rect_px.width() < 2048.0 / 2.0, "only a part is decoded: {:?}", detail.rect_px);
+        assert_eq!(
+            [detail.image.size[0] as f32, detail.image.size[1] as f32],
+            [detail.rect_px.width(), detail.rect_px.height()]
+        );
     }
 
     fn sample_walk() -> PathBuf {

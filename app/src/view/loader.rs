@@ -18,8 +18,10 @@ use pipeline::jobs::JobStatus;
 
 use recording::file::{Damage, Recording};
 use recording::frames::{self, FrameIndex, Topics};
+use recording::image_decode::PixelRect;
 use recording::msgs::{BevMap, decode::Decoded};
 use recording::tf::TfBuffer;
+use viewer_plugins::view_frame::PanoDetail;
 use viewer_plugins::{FrameScore, InspectedMessage, TopicRow, ViewFrame};
 
 /// Most message ticks kept per topic for the timeline.
@@ -148,6 +150,11 @@ pub enum Reply {
         result: Result<Arc<ViewFrame>, recording::Error>,
         decode_ms: f64,
     },
+    /// A sharper rectangle of frame `index`'s panorama (a wish with a region), or why it failed.
+    Detail {
+        index: usize,
+        result: Result<Arc<PanoDetail>, recording::Error>,
+    },
     Scores {
         done: usize,
         total: usize,
@@ -232,11 +239,20 @@ pub fn open_in_background(source: Source, replies: Sender<Reply>, wake: impl Fn(
     });
 }
 
-/// A frame to decode, for a panorama at least `width` px wide (the views' size in physical pixels).
+/// A frame to decode, for a panorama at least `width` px wide (the views' size in physical pixels); with a
+/// `region` (recorded-panorama px), only that rectangle of the panorama of a frame already shown.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Wish {
     pub index: usize,
     pub width: u32,
+    pub region: Option<PixelRect>,
+}
+
+impl Wish {
+    /// The whole frame, its panorama at least `width` px wide.
+    pub fn frame(index: usize, width: u32) -> Self {
+        Self { index, width, region: None }
+    }
 }
 
 #[derive(Default)]
@@ -313,6 +329,17 @@ struct Worker {
 impl Worker {
     /// Decodes `wish` and posts it; false once nobody listens.
     fn decode(&self, wish: Wish, urgent: bool) -> bool {
+        if let Some(region) = wish.region {
+            let result =
+                load_detail(&self.opened.recording, &self.opened.frames, wish.index, wish.width, region)
+                    .map(Arc::new);
+            self.finished(wish, urgent);
+            if self.replies.send(Reply::Detail { index: wish.index, result }).is_err() {
+                return false;
+            }
+            (self.wake)();
+            return true;
+        }
         let start = web_time::Instant::now();
         let result = load_view_frame(
             &self.opened.recording,
@@ -324,11 +351,7 @@ impl Worker {
         )
         .map(Arc::new);
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
-        if let Ok(mut q) = self.queue.0.lock() {
-            q.done(wish, urgent);
-            // A worker held back by the prefetch limit may start now.
-            self.queue.1.notify_all();
-        }
+        self.finished(wish, urgent);
         if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
             return false;
         }
@@ -338,6 +361,15 @@ impl Worker {
             (self.wake)();
         }
         true
+    }
+
+    /// Takes `wish` off the work under way.
+    fn finished(&self, wish: Wish, urgent: bool) {
+        if let Ok(mut q) = self.queue.0.lock() {
+            q.done(wish, urgent);
+            // A worker held back by the prefetch limit may start now.
+            self.queue.1.notify_all();
+        }
     }
 
     /// A thread's loop: waits for wishes and decodes them until the loader goes.
@@ -411,6 +443,34 @@ pub fn load_view_frame(
     Ok(view)
 }
 
+/// Decodes the rectangle `region` (recorded-panorama px) of frame `index`'s panorama at the scale a view
+/// `width` px wide calls for (see [`recording::image_decode::decode_rgb8_region`]).
+pub fn load_detail(
+    recording: &Recording,
+    frames: &FrameIndex,
+    index: usize,
+    width: u32,
+    region: PixelRect,
+) -> Result<PanoDetail, recording::Error> {
+    let pano = frames::load_panorama(recording, frames, index)?;
+    let (full_width, full_height) = pano.size();
+    let decoded = pano.to_rgb8_region(width, region)?;
+    let image = egui::ColorImage::from_rgb(
+        [decoded.image.width as usize, decoded.image.height as usize],
+        &decoded.image.data,
+    );
+    let d = decoded.denominator as f32;
+    let rect = decoded.rect;
+    let rect_px = egui::Rect::from_min_max(
+        egui::pos2(rect.x as f32 * d, rect.y as f32 * d),
+        egui::pos2(
+            ((rect.x + rect.width) as f32 * d).min(full_width as f32),
+            ((rect.y + rect.height) as f32 * d).min(full_height as f32),
+        ),
+    );
+    Ok(PanoDetail { rect_px, image: Arc::new(image), denominator: decoded.denominator })
+}
+
 impl Loader {
     pub fn new(
         opened: &Opened,
@@ -460,7 +520,11 @@ impl Loader {
                 .into_iter()
                 .enumerate()
                 .map(|(k, wish)| (wish, k < urgent))
-                .filter(|(w, _)| !in_flight.iter().any(|f| f.index == w.index && f.width >= w.width))
+                .filter(|(w, _)| {
+                    !in_flight
+                        .iter()
+                        .any(|f| f.index == w.index && f.width >= w.width && f.region == w.region)
+                })
                 .collect();
             cvar.notify_all();
             #[cfg(target_arch = "wasm32")]
@@ -700,7 +764,7 @@ mod tests {
     fn the_frame_on_screen_takes_a_worker_while_prefetch_keeps_one_free() {
         // Two workers: one prefetch at a time, none while the frame on screen decodes.
         let mut q = Queue { prefetch_limit: 1, ..Queue::default() };
-        let w = |index| Wish { index, width: 720 };
+        let w = |index| Wish::frame(index, 720);
         q.wanted = [(w(1), false), (w(2), false)].into();
         assert_eq!(q.take(), Some((w(1), false)));
         assert_eq!(q.take(), None, "one prefetch at a time");

@@ -202,9 +202,15 @@ impl CalibPlugin {
             }
         });
         let texture = background_texture(ui, ctx, frame, settings.overlay);
+        // The sharper rectangle is of the panorama itself, not of its edges or grey.
+        let detail = if settings.overlay == OverlayMode::Range {
+            ctx.textures.pano_detail(ui.ctx(), frame)
+        } else {
+            None
+        };
         let height = (ui.available_height() - 20.0).max(60.0);
         let (response, mapping, painter) =
-            image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref());
+            image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref(), detail.as_ref());
         paint_dots(&painter, &mapping, egui::Id::unique("calib manual dots"), &d.dots, settings.point_size);
         let hint =
             "J/L yaw · I/K pitch · U/O roll · Alt: translate y/z/x · Shift: coarse · Ctrl+Z/Y undo/redo";

@@ -176,8 +176,9 @@ impl CalibPlugin {
         height: f32,
     ) {
         let texture = ctx.textures.pano(ui.ctx(), frame);
+        let detail = ctx.textures.pano_detail(ui.ctx(), frame);
         let (response, mapping, painter) =
-            image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref());
+            image_view(ui, height, d.pano_size, &mut self.view, texture.as_ref(), detail.as_ref());
         paint_dots(
             &painter,
             &mapping,
@@ -230,7 +231,7 @@ impl CalibPlugin {
             || image,
         );
         let (response, mapping, painter) =
-            image_view(ui, height, lidar.shown_size(), lidar_view, Some(&texture));
+            image_view(ui, height, lidar.shown_size(), lidar_view, Some(&texture), None);
         let eq = lidar.equirect();
         let at = |p: DVec3| {
             let (u, v) = eq.direction_to_pixel(p);

@@ -19,6 +19,7 @@ pub(super) fn image_view(
     size: [u32; 2],
     view: &mut PanoView,
     texture: Option<&TextureHandle>,
+    detail: Option<&(TextureHandle, egui::Rect)>,
 ) -> (egui::Response, PanoMapping, egui::Painter) {
     let aspect = size[0].max(1) as f32 / size[1].max(1) as f32;
     let width = ui.available_width().min(height.max(24.0) * aspect).max(32.0);
@@ -27,7 +28,7 @@ pub(super) fn image_view(
     pano_view::interact(ui, &response, size, view);
     let mapping = PanoMapping::new(rect, size, view);
     let painter = ui.painter_at(rect);
-    pano_view::paint_image(&painter, &mapping, texture);
+    pano_view::paint_image(&painter, &mapping, texture, detail);
     (response, mapping, painter)
 }
 

@@ -33,7 +33,7 @@ const ZOOM: f64 = 8.0;
 const PHASE_TIMEOUT_S: f64 = 30.0;
 
 enum Phase {
-    /// Until the first frame is on screen.
+    /// Until the first frame is on screen and the recording's scoring run is over.
     Opening,
     /// Seek `k` asked for `index` at `at`; `painted` once a UI pass drew it (timed at the next pass);
     /// `cold`: the frame was not in the cache at the click.
@@ -82,7 +82,11 @@ pub struct BenchReport {
     pub decode_denominator: u32,
     /// Click -> full-resolution frame drawn after zooming in, ms.
     pub zoom_full_resolution_ms: Option<f64>,
+    /// The panorama's width at the scale the zoomed view was drawn at, px (the recorded width: full
+    /// resolution).
     pub zoom_width: u32,
+    /// The sharper rectangle decoded for it (width, height), px: the part in view and a margin.
+    pub zoom_part_px: [u32; 2],
     /// CPU time of an idle UI frame (eframe's `cpu_usage`: UI, tessellation and handing the frame to the
     /// renderer; not the rasterizing that a software renderer does on its own threads), ms.
     pub idle_frame_ms: Option<Latencies>,
@@ -199,8 +203,15 @@ impl ViewerApp {
                 if self.error.is_some() {
                     bench.report.errors.push("the recording did not open".into());
                     bench.phase = Phase::Done;
-                } else if self.drawn_index().is_some() {
+                } else if self.drawn_index().is_some()
+                    && self.session.as_ref().is_some_and(|s| s.info.scores_progress >= 1.0)
+                {
+                    // Settled: the first frame is on screen and the scoring run over the recording's BEV
+                    // maps (a background job at open) is over.
                     self.start_seeks(&mut bench, ctx);
+                } else {
+                    // The scoring run's progress does not wake the window.
+                    ctx.request_repaint_after(std::time::Duration::from_millis(50));
                 }
             }
             Phase::Seeking { k, at, painted: true, cold, .. } => {
@@ -212,9 +223,9 @@ impl ViewerApp {
                     bench.cold_decode_ms.push(session.last_decode_ms);
                 }
                 if k + 1 < bench.plan.seeks {
-                    // As a click: this pass moves the cursor; the frame's decode wakes the window (a cached
-                    // frame is drawn by this very pass).
-                    self.seek_random(&mut bench, k + 1);
+                    // As a click: this pass moves the cursor and waits a little for the frame's decode (a
+                    // cached frame, or one decoded in time, is drawn by this very pass).
+                    self.seek_random(&mut bench, ctx, k + 1);
                 } else {
                     self.start_zoom(&mut bench);
                     ctx.request_repaint();
@@ -222,8 +233,14 @@ impl ViewerApp {
             }
             Phase::Zooming { at, painted: true } => {
                 bench.report.zoom_full_resolution_ms = Some(now.duration_since(at).as_secs_f64() * 1e3);
-                bench.report.zoom_width =
-                    self.session.as_ref().and_then(|s| s.shown.as_ref()).map_or(0, |f| f.texture_width());
+                if let Some(frame) = self.session.as_ref().and_then(|s| s.shown.as_ref()) {
+                    let (denominator, part) = match &frame.detail {
+                        Some(d) => (d.denominator, [d.image.size[0] as u32, d.image.size[1] as u32]),
+                        None => (frame.decode_denominator, [frame.texture_width(), 0]),
+                    };
+                    bench.report.zoom_width = frame.pano_size[0].div_ceil(denominator.max(1));
+                    bench.report.zoom_part_px = part;
+                }
                 self.set_pano_zoom(1.0);
                 bench.phase = Phase::Idle { left: IDLE_FRAMES + 2 };
                 bench.phase_started = now;
@@ -278,8 +295,9 @@ impl ViewerApp {
     /// After the UI pass: notes whether the frame (or sharpness) the step waits for was drawn.
     pub(super) fn bench_painted(&mut self, ctx: &egui::Context) {
         let drawn = self.drawn_index();
+        let need = self.pano_need;
         let full =
-            self.session.as_ref().and_then(|s| s.shown.as_ref()).is_some_and(|f| f.is_full_resolution());
+            self.session.as_ref().and_then(|s| s.shown.as_ref()).is_some_and(|f| f.sharp_where_shown(&need));
         let current = self.timeline.current;
         let Some(bench) = &mut self.bench else { return };
         match &mut bench.phase {
@@ -305,7 +323,7 @@ impl ViewerApp {
             bench.report.pano_size = frame.pano_size;
         }
         if bench.plan.seeks > 0 {
-            self.seek_random(bench, 0);
+            self.seek_random(bench, ctx, 0);
         } else {
             self.start_playback(bench);
             ctx.request_repaint();
@@ -313,7 +331,7 @@ impl ViewerApp {
     }
 
     /// Seek `k`: a frame not in the cache when there is one (a cold seek, as a click far away is).
-    fn seek_random(&mut self, bench: &mut Bench, k: usize) {
+    fn seek_random(&mut self, bench: &mut Bench, ctx: &egui::Context, k: usize) {
         let len = self.timeline.len();
         let mut index = bench.random(len);
         let mut cold = false;
@@ -329,7 +347,7 @@ impl ViewerApp {
         }
         bench.phase = Phase::Seeking { k, index, at: Instant::now(), painted: false, cold };
         bench.phase_started = Instant::now();
-        self.seek(index);
+        self.seek(ctx, index);
     }
 
     fn start_zoom(&mut self, bench: &mut Bench) {
@@ -378,6 +396,9 @@ impl ViewerApp {
         report.workers = self.startup.workers;
         report.renderer = bench.plan.renderer.to_owned();
         if let Some(session) = &self.session {
+            // The reference decodes run alone: no wishes left, the decodes under way finished.
+            session.loader.want([], 0);
+            std::thread::sleep(std::time::Duration::from_millis(500));
             report.recording = session.info.name.clone();
             let frames: Vec<Arc<ViewFrame>> = (0..self.timeline.len())
                 .filter_map(|k| session.cache.peek(k).cloned())
@@ -497,7 +518,10 @@ fn print_report(report: &BenchReport, json: bool) {
         );
     }
     if let Some(ms) = report.zoom_full_resolution_ms {
-        println!("zoom: full resolution ({} px) drawn in {ms:.1} ms", report.zoom_width);
+        println!(
+            "zoom: full resolution ({} px wide; the {} x {} px in and around the view decoded) drawn in {ms:.1} ms",
+            report.zoom_width, report.zoom_part_px[0], report.zoom_part_px[1]
+        );
     }
     if let Some(idle) = &report.idle_frame_ms {
         println!("idle UI frame: p50 {:.2} ms, p95 {:.2} ms (CPU)", idle.p50, idle.p95);
