@@ -1,6 +1,8 @@
 //! Images to packed RGB8: JPEG/PNG size from the header alone, full or scaled JPEG/PNG decode (1/2, 1/4,
-//! 1/8: JPEG in the DCT domain, others through an integer box filter), and raw-image conversion (colour,
-//! mono and depth encodings). Must not tile or upload images, nor resample by other than those scales.
+//! 1/8: JPEG in the DCT domain, others through an integer box filter), one rectangle of an image at those
+//! scales (a JPEG natively through libjpeg's skip and crop, `jpeg_region.c`), and raw-image conversion
+//! (colour, mono and depth encodings). Must not tile or upload images, nor resample by other than those
+//! scales.
 //!
 //! Sizes are checked before anything is allocated: a side over [`MAX_SIDE`] px or more than
 //! [`MAX_PIXELS`] pixels is refused. Grey encodings map to R = G = B:
