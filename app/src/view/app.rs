@@ -157,7 +157,6 @@ impl ViewerApp {
 
 impl eframe::App for ViewerApp {
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
-        self.on_screen = self.session.as_ref().and_then(|s| s.shown.as_ref()).map(|f| f.frame.index);
         #[cfg(not(target_arch = "wasm32"))]
         self.bench_logic(ctx, _frame.info().cpu_usage.map(|s| s as f64 * 1e3));
         self.frame_logic(ctx);
@@ -240,6 +239,8 @@ impl ViewerApp {
         #[cfg(not(target_arch = "wasm32"))]
         self.prediction_panel(ui);
         self.plugins_ui(ui);
+        // What this pass drew: on screen from the next pass on.
+        self.on_screen = self.session.as_ref().and_then(|s| s.shown.as_ref()).map(|f| f.frame.index);
         for plugin in &mut self.plugins {
             for job in plugin.take_jobs() {
                 let wake = ui.ctx().clone();

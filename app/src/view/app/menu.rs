@@ -94,7 +94,7 @@ impl ViewerApp {
         ))
         .on_hover_text(
             "Frames are decoded at the width the views show the panorama (JPEG: 1/2, 1/4 or 1/8 scale); \
-             zooming in decodes the frame on screen sharper in the background.",
+             zooming in decodes the part in view sharper in the background.",
         );
     }
 
