@@ -103,7 +103,8 @@ pub fn start() {
         let started = eframe::WebRunner::new()
             .start(
                 canvas,
-                eframe::WebOptions::default(),
+                // As natively (see `view::run`): the panorama's own pixels, no dithering noise.
+                eframe::WebOptions { dithering: false, ..Default::default() },
                 Box::new(move |cc| {
                     CONTEXT.with(|ctx| *ctx.borrow_mut() = Some(cc.egui_ctx.clone()));
                     Ok(Box::new(ViewerApp::new(cc, startup)))

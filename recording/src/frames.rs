@@ -252,16 +252,28 @@ impl Panorama {
             ),
             Panorama::Raw(image) => {
                 let denominator = image_decode::jpeg_scale_for(image.width, wanted_width);
-                let scaled = rect.scaled(image.width, image.height, denominator).ok_or_else(|| {
-                    Error::InvalidValue {
-                        what: format!("image region (inside the {} x {} image)", image.width, image.height),
-                        value: format!("{rect:?}"),
-                    }
-                })?;
+                let scaled = image_decode::scaled_region(rect, image.width, image.height, denominator)?;
                 let whole = image_decode::box_downscale(image, denominator)?;
                 let pixels = image_decode::crop(&whole, scaled)?;
                 Ok(image_decode::RegionRgb8 { image: pixels, rect: scaled, denominator, decoder: "raw" })
             }
+        }
+    }
+
+    /// [`Self::to_rgb8_scaled`] that gives up once `stop` is set (`Ok(None)`; see
+    /// [`image_decode::decode_rgb8_scaled_or_stop`]).
+    pub fn to_rgb8_scaled_or_stop(
+        &self,
+        wanted_width: u32,
+        stop: &std::sync::atomic::AtomicBool,
+    ) -> Result<Option<ScaledRgb8>> {
+        match self {
+            Panorama::Compressed { format, data, .. } => image_decode::decode_rgb8_scaled_or_stop(
+                &CompressedImage { header: Default::default(), format: format.clone(), data },
+                wanted_width,
+                stop,
+            ),
+            Panorama::Raw(_) => self.to_rgb8_scaled(wanted_width).map(Some),
         }
     }
 
@@ -341,11 +353,16 @@ impl Frame {
 /// Only the panorama of frame `index` (its message read and checked, nothing decoded): what a sharper decode
 /// of a frame already shown needs.
 pub fn load_panorama(recording: &Recording, frames: &FrameIndex, index: usize) -> Result<Panorama> {
-    let entry = frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
+    let entry = entry(frames, index)?;
+    Ok(read_panorama(recording, frames, &entry.pano)?.0)
+}
+
+/// Frame `index`'s entry, or why there is none.
+fn entry(frames: &FrameIndex, index: usize) -> Result<&FrameEntry> {
+    frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
         what: "frame index".into(),
         value: format!("{index} of {}", frames.entries.len()),
-    })?;
-    Ok(read_panorama(recording, frames, &entry.pano)?.0)
+    })
 }
 
 /// The panorama message `message` as a [`Panorama`], with its header.
@@ -378,10 +395,7 @@ fn read_panorama(
 
 /// Loads and decodes frame `index`. The panorama must decode; the other parts degrade to warnings.
 pub fn load_frame(recording: &Recording, frames: &FrameIndex, index: usize, tf: &TfBuffer) -> Result<Frame> {
-    let entry = frames.entries.get(index).ok_or_else(|| Error::InvalidValue {
-        what: "frame index".into(),
-        value: format!("{index} of {}", frames.entries.len()),
-    })?;
+    let entry = entry(frames, index)?;
     let (pano, header) = read_panorama(recording, frames, &entry.pano)?;
     let mut frame = Frame::new(index, entry.stamp_ns, header, pano);
     let offset = |stamp_ns: u64| stamp_ns as i64 - frame.pano_stamp_ns as i64;

@@ -71,6 +71,20 @@ impl PanoMapping {
         }
     }
 
+    /// The parts of the rect above and below the image (the copies tile it across): the backdrop is painted
+    /// there only, since a software renderer shades every layer of every pixel.
+    pub fn bars(&self) -> impl Iterator<Item = Rect> {
+        let top = self.to_screen(0.0, 0.0).y;
+        let bottom = self.to_screen(0.0, self.size.y).y;
+        let r = self.rect;
+        [
+            Rect::from_min_max(r.min, pos2(r.max.x, top.min(r.max.y))),
+            Rect::from_min_max(pos2(r.min.x, bottom.max(r.min.y)), r.max),
+        ]
+        .into_iter()
+        .filter(|bar| bar.is_positive())
+    }
+
     /// The copies k (u + k W) that intersect the view.
     pub fn copies(&self) -> std::ops::RangeInclusive<i32> {
         let half = self.rect.width() / self.scale / 2.0;
@@ -119,7 +133,9 @@ pub fn paint_image(
     detail: Option<&(TextureHandle, Rect)>,
 ) {
     crate::texture::note_pano_need(painter.ctx(), mapping.need(painter.ctx().pixels_per_point()));
-    painter.rect_filled(mapping.rect, 0.0, Color32::from_gray(20));
+    for bar in mapping.bars() {
+        painter.rect_filled(bar, 0.0, Color32::from_gray(20));
+    }
     for k in mapping.copies() {
         let offset = k as f32 * mapping.size.x;
         let image_rect = Rect::from_two_pos(
@@ -151,8 +167,9 @@ pub fn paint_image(
 }
 
 /// Paints a square of side `size` (screen points) at each (u, v, colour) in pano pixels, in every wrap copy:
-/// drawn on the CPU into one texture of the painter's clip in physical pixels ([`splat_squares`]) and shown
-/// as one quad, remade only when the points, the view or the size change (`id` keeps it between UI passes).
+/// drawn on the CPU into one texture of the painter's clip in physical pixels ([`splat_squares`]), cut to the
+/// part they paint ([`painted_part`]) and shown as one quad, remade only when the points, the view or the
+/// size change (`id` keeps it between UI passes).
 /// Twenty thousand squares as a mesh cost a software renderer (llvmpipe, lavapipe) several milliseconds of
 /// vertex work every pass; the texture costs a copy when it changes.
 pub fn paint_squares(
@@ -181,28 +198,44 @@ pub fn paint_squares(
         key.add(u32::from_le_bytes(colour.to_array()));
     }
     let key = key.finish();
-    let kept: Option<(u64, TextureHandle)> = ctx.data(|d| d.get_temp(id));
-    let texture = match kept {
-        Some((k, texture)) if k == key => texture,
+    let kept: Option<(u64, Option<(TextureHandle, Rect)>)> = ctx.data(|d| d.get_temp(id));
+    let shown = match kept {
+        Some((k, shown)) if k == key => shown,
         kept => {
             let image = splat_squares(mapping, grid, points, size, ppp);
-            let texture = match kept {
-                Some((_, mut texture)) => {
-                    texture.set(image, TextureOptions::NEAREST);
-                    texture
-                }
-                None => ctx.load_texture(format!("squares {id:?}"), image, TextureOptions::NEAREST),
-            };
-            ctx.data_mut(|d| d.insert_temp(id, (key, texture.clone())));
-            texture
+            let shown = painted_part(&image, grid).map(|(part, at)| {
+                let texture = match kept.and_then(|(_, shown)| shown) {
+                    Some((mut texture, _)) => {
+                        texture.set(part, TextureOptions::NEAREST);
+                        texture
+                    }
+                    None => ctx.load_texture(format!("squares {id:?}"), part, TextureOptions::NEAREST),
+                };
+                (texture, at.rect(ppp))
+            });
+            ctx.data_mut(|d| d.insert_temp(id, (key, shown.clone())));
+            shown
         }
     };
-    painter.image(
-        texture.id(),
-        grid.rect(ppp),
-        Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)),
-        Color32::WHITE,
-    );
+    if let Some((texture, rect)) = shown {
+        painter.image(texture.id(), rect, Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)), Color32::WHITE);
+    }
+}
+
+/// The part of `image` (drawn over `grid`) that is not transparent, cut out, and the pixels it covers; `None`
+/// when all of it is. What the renderer is handed: a software renderer shades every pixel of a quad, and the
+/// points of a scan fill only a band of the panorama.
+pub fn painted_part(image: &ColorImage, grid: PixelGrid) -> Option<(ColorImage, PixelGrid)> {
+    let [w, h] = image.size;
+    let painted = |x: usize, y: usize| image.pixels[y * w + x] != Color32::TRANSPARENT;
+    let rows: Vec<usize> = (0..h).filter(|&y| (0..w).any(|x| painted(x, y))).collect();
+    let (&y0, &y1) = (rows.first()?, rows.last()?);
+    let x0 = (0..w).find(|&x| (y0..=y1).any(|y| painted(x, y)))?;
+    let x1 = (0..w).rev().find(|&x| (y0..=y1).any(|y| painted(x, y)))?;
+    let (pw, ph) = (x1 - x0 + 1, y1 - y0 + 1);
+    let pixels = (y0..=y1).flat_map(|y| image.pixels[y * w + x0..=y * w + x1].iter().copied()).collect();
+    let at = PixelGrid { x0: grid.x0 + x0 as i32, y0: grid.y0 + y0 as i32, w: pw, h: ph };
+    Some((ColorImage::new([pw, ph], pixels), at))
 }
 
 /// Whole physical pixels covering a screen rect: the first pixel's column and row and the size.
@@ -307,6 +340,42 @@ mod tests {
         assert!((u - 350.0).abs() < 1e-3, "left of the seam is the last columns");
         let back = m.to_screen(350.0 - 400.0, 100.0);
         assert!((back.x - 50.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_painted_part_is_the_smallest_box_holding_every_painted_pixel() {
+        let grid = PixelGrid { x0: 10, y0: 20, w: 6, h: 5 };
+        let mut pixels = vec![Color32::TRANSPARENT; 30];
+        let red = Color32::from_rgb(255, 0, 0);
+        let faint = Color32::from_rgba_premultiplied(0, 0, 1, 1);
+        pixels[6 + 1] = red; // (1, 1)
+        pixels[3 * 6 + 4] = faint; // (4, 3)
+        let (part, at) = painted_part(&ColorImage::new([6, 5], pixels), grid).unwrap();
+        assert_eq!(at, PixelGrid { x0: 11, y0: 21, w: 4, h: 3 });
+        assert_eq!(part.size, [4, 3]);
+        assert_eq!((part.pixels[0], part.pixels[2 * 4 + 3]), (red, faint));
+        assert_eq!(part.pixels.iter().filter(|&&p| p != Color32::TRANSPARENT).count(), 2);
+        assert!(painted_part(&ColorImage::new([6, 5], vec![Color32::TRANSPARENT; 30]), grid).is_none());
+    }
+
+    #[test]
+    fn backdrop_bars_are_the_rect_outside_the_image() {
+        // A 2:1 panorama in a 200 x 200 rect: fitted to the width, 100 tall, centred: bars of 50 above and below.
+        let rect = Rect::from_min_size(pos2(0.0, 0.0), vec2(200.0, 200.0));
+        let fitted = PanoMapping::new(rect, [400, 200], &PanoView::default());
+        let bars: Vec<Rect> = fitted.bars().collect();
+        assert_eq!(
+            bars,
+            [
+                Rect::from_min_max(pos2(0.0, 0.0), pos2(200.0, 50.0)),
+                Rect::from_min_max(pos2(0.0, 150.0), pos2(200.0, 200.0))
+            ]
+        );
+        // Zoomed in, or in a rect wider than the image (the copies tile across): the image covers it all.
+        let zoomed = PanoMapping::new(rect, [400, 200], &PanoView { zoom: 4.0, centre: [0.5, 0.5] });
+        assert_eq!(zoomed.bars().count(), 0);
+        let wide = Rect::from_min_size(pos2(0.0, 0.0), vec2(600.0, 100.0));
+        assert_eq!(PanoMapping::new(wide, [400, 200], &PanoView::default()).bars().count(), 0);
     }
 
     #[test]

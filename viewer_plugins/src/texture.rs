@@ -31,9 +31,8 @@ impl TextureCache {
     /// The texture of `frame`'s sharper rectangle, with where it lies in recorded-panorama px.
     pub fn pano_detail(&mut self, ctx: &egui::Context, frame: &ViewFrame) -> Option<(TextureHandle, Rect)> {
         let detail = frame.detail.as_ref()?;
-        let version = Arc::as_ptr(detail) as u64 ^ frame.frame.stamp_ns;
         let image = detail.image.clone();
-        let handle = self.get_or_upload(ctx, "pano detail", version, TextureOptions::LINEAR, || image);
+        let handle = self.get_or_upload(ctx, "pano detail", detail.serial, TextureOptions::LINEAR, || image);
         Some((handle, detail.rect_px))
     }
 

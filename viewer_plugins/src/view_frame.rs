@@ -39,6 +39,16 @@ pub struct PanoDetail {
     pub image: Arc<ColorImage>,
     /// The JPEG scale it was decoded at.
     pub denominator: u32,
+    /// Unique to this decode (the texture cache's version of it).
+    pub serial: u64,
+}
+
+impl PanoDetail {
+    pub fn new(rect_px: Rect, image: Arc<ColorImage>, denominator: u32) -> Self {
+        static SERIAL: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+        let serial = SERIAL.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Self { rect_px, image, denominator, serial }
+    }
 }
 
 /// The part of `visible` (recorded-panorama px, columns possibly beyond the seam at 0 and W) a detail
@@ -74,8 +84,29 @@ impl ViewFrame {
     /// [`recording::image_decode::decode_rgb8_scaled`]), then fits it under `max_texture_side` by an integer
     /// box filter (panoramas above the GPU texture limit are downscaled, never rejected).
     pub fn decode_at(frame: Frame, wanted_width: u32, max_texture_side: usize) -> Self {
+        let scaled = frame.pano.to_rgb8_scaled(wanted_width);
+        Self::with_scaled(frame, scaled, max_texture_side)
+    }
+
+    /// [`Self::decode_at`] that gives up once `stop` is set (`None`: a frame the user has left).
+    pub fn decode_at_or_stop(
+        frame: Frame,
+        wanted_width: u32,
+        max_texture_side: usize,
+        stop: &std::sync::atomic::AtomicBool,
+    ) -> Option<Self> {
+        let scaled = frame.pano.to_rgb8_scaled_or_stop(wanted_width, stop).transpose()?;
+        Some(Self::with_scaled(frame, scaled, max_texture_side))
+    }
+
+    /// The frame with its panorama decoded as `scaled` (or why not).
+    fn with_scaled(
+        frame: Frame,
+        scaled: recording::Result<recording::image_decode::ScaledRgb8>,
+        max_texture_side: usize,
+    ) -> Self {
         let (width, height) = frame.pano.size();
-        let (pano_image, pano_error, denominator) = match frame.pano.to_rgb8_scaled(wanted_width) {
+        let (pano_image, pano_error, denominator) = match scaled {
             Ok(scaled) => {
                 let rgb = scaled.image;
                 match rgb_to_texture(rgb.width, rgb.height, &rgb.data, max_texture_side) {

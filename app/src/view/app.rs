@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex};
 
-use egui::Ui;
+use egui::{Color32, Ui};
 use viewer_plugins::{TextureCache, Timeline, ViewerPlugin};
 
 use super::loader::{self, Reply, Source};
@@ -93,6 +93,7 @@ impl std::fmt::Debug for ViewerApp {
 
 impl ViewerApp {
     pub fn new(cc: &eframe::CreationContext<'_>, startup: Startup) -> Self {
+        clear_behind_panels(&cc.egui_ctx);
         Self::with_storage(&cc.egui_ctx, cc.storage, startup)
     }
 
@@ -155,7 +156,26 @@ impl ViewerApp {
     }
 }
 
+/// The panels' fill of each theme, which the window is cleared to instead (see [`clear_behind_panels`]).
+fn panel_fill(visuals: &egui::Visuals) -> Color32 {
+    let theme = if visuals.dark_mode { egui::Theme::Dark } else { egui::Theme::Light };
+    theme.default_visuals().panel_fill
+}
+
+/// The panels tile the window, and each painted its fill: a second full-window layer that a software
+/// renderer (Mesa's llvmpipe, lavapipe) shades pixel by pixel, textured and blended, every frame. Clearing
+/// the window to the panels' colour ([`eframe::App::clear_color`]) is nearly free, so the panels are made
+/// transparent and the renderer's clear is their background. Only for a real window: the test harness clears
+/// to transparent, so its pictures keep the painted panels.
+fn clear_behind_panels(ctx: &egui::Context) {
+    ctx.all_styles_mut(|style| style.visuals.panel_fill = Color32::TRANSPARENT);
+}
+
 impl eframe::App for ViewerApp {
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        panel_fill(visuals).to_normalized_gamma_f32()
+    }
+
     fn logic(&mut self, ctx: &egui::Context, _frame: &mut eframe::Frame) {
         #[cfg(not(target_arch = "wasm32"))]
         self.bench_logic(ctx, _frame.info().cpu_usage.map(|s| s as f64 * 1e3));

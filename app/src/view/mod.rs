@@ -169,6 +169,10 @@ mod desktop {
                 .with_drag_and_drop(true),
             renderer: args.renderer.into(),
             persist_window,
+            // egui's dithering adds up to half a level of noise to every interpolated pixel: the panorama
+            // should show its own pixels (a calibration is judged on them), and the noise costs a software
+            // renderer a little shading per pixel.
+            dithering: false,
             ..Default::default()
         };
         eframe::run_native(

@@ -6,6 +6,86 @@ use viewer_plugins::{Timeline, TopicRow};
 
 pub const SPEEDS: [f32; 7] = [0.1, 0.25, 0.5, 1.0, 2.0, 3.0, 5.0];
 
+/// The message ticks, a row per topic, as one texture over `rect` (remade when the window, the topics or
+/// the time span change): a thousand feathered line segments are some 8000 vertices that a software
+/// renderer (Mesa's llvmpipe) transforms and bins on the UI thread every pass.
+fn paint_ticks(
+    painter: &egui::Painter,
+    rect: Rect,
+    topics: &[TopicRow],
+    first_ns: u64,
+    span_ns: f64,
+    row_h: f32,
+) {
+    use std::hash::{Hash, Hasher};
+    let ctx = painter.ctx();
+    let ppp = ctx.pixels_per_point();
+    let (w, h) =
+        ((rect.width() * ppp).round().max(1.0) as usize, (rect.height() * ppp).round().max(1.0) as usize);
+    let mut key = std::collections::hash_map::DefaultHasher::new();
+    (w, h, ppp.to_bits(), row_h.to_bits(), first_ns, span_ns.to_bits()).hash(&mut key);
+    for topic in topics {
+        let stamps = &topic.stamps_ns;
+        (stamps.len(), stamps.first(), stamps.get(stamps.len() / 2), stamps.last()).hash(&mut key);
+    }
+    let key = key.finish();
+    let id = egui::Id::unique("timeline ticks");
+    let kept: Option<(u64, egui::TextureHandle)> = ctx.data(|d| d.get_temp(id));
+    let texture = match kept {
+        Some((k, texture)) if k == key => texture,
+        kept => {
+            let image = tick_image(topics, first_ns, span_ns, [w, h], ppp, row_h);
+            let texture = match kept {
+                Some((_, mut texture)) => {
+                    texture.set(image, egui::TextureOptions::NEAREST);
+                    texture
+                }
+                None => ctx.load_texture("timeline ticks", image, egui::TextureOptions::NEAREST),
+            };
+            ctx.data_mut(|d| d.insert_temp(id, (key, texture.clone())));
+            texture
+        }
+    };
+    painter.image(texture.id(), rect, Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)), Color32::WHITE);
+}
+
+/// The ticks drawn into a transparent `size` px image at `ppp` px per point: topic k's row spans
+/// [12 + 6k, 12 + 6k + row_h - 1.5) points from the top; a message at time t is the pixel column under
+/// x = (t - first) / span of the width.
+fn tick_image(
+    topics: &[TopicRow],
+    first_ns: u64,
+    span_ns: f64,
+    size: [usize; 2],
+    ppp: f32,
+    row_h: f32,
+) -> egui::ColorImage {
+    let [w, h] = size;
+    let mut pixels = vec![Color32::TRANSPARENT; w * h];
+    for (k, topic) in topics.iter().enumerate() {
+        let colour = tick_colour(k);
+        let top = (12.0 + k as f32 * row_h) * ppp;
+        let rows = (top.round() as usize).min(h)..(((top + (row_h - 1.5) * ppp).round()) as usize).min(h);
+        for &t in &topic.stamps_ns {
+            // A message after the last frame is off the strip; one at its very end is in the last column.
+            let Some(x) = t.checked_sub(first_ns).map(|dt| dt as f64 / span_ns * w as f64) else { continue };
+            if x > w as f64 {
+                continue;
+            }
+            let x = (x.floor() as usize).min(w - 1);
+            for row in rows.clone() {
+                pixels[row * w + x] = colour;
+            }
+        }
+    }
+    egui::ColorImage::new([w, h], pixels)
+}
+
+/// Topic k's tick colour.
+fn tick_colour(k: usize) -> Color32 {
+    Color32::from_rgb(90 + (k * 53 % 160) as u8, 140 + (k * 31 % 100) as u8, 220 - (k * 41 % 120) as u8)
+}
+
 /// Playback state.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -144,22 +224,7 @@ pub fn ui(
     let first = timeline.stamps_ns[0];
     let span_ns = timeline.stamps_ns[last].saturating_sub(first).max(1) as f64;
     let x_of = |t: u64| rect.left() + ((t.saturating_sub(first)) as f64 / span_ns) as f32 * rect.width();
-    for (k, topic) in topics.iter().enumerate() {
-        let y0 = rect.top() + 12.0 + k as f32 * row_h;
-        let colour = Color32::from_rgb(
-            90 + (k * 53 % 160) as u8,
-            140 + (k * 31 % 100) as u8,
-            220 - (k * 41 % 120) as u8,
-        );
-        let mut last_x = f32::NEG_INFINITY;
-        for &t in &topic.stamps_ns {
-            let x = x_of(t);
-            if x - last_x >= 1.0 && x >= rect.left() && x <= rect.right() {
-                painter.line_segment([pos2(x, y0), pos2(x, y0 + row_h - 1.5)], Stroke::new(1.0, colour));
-                last_x = x;
-            }
-        }
-    }
+    paint_ticks(&painter, rect, topics, first, span_ns, row_h);
     let cursor_x = x_of(timeline.stamps_ns[timeline.current]);
     painter.line_segment(
         [pos2(cursor_x, rect.top()), pos2(cursor_x, rect.bottom())],
@@ -210,5 +275,33 @@ mod tests {
         assert_eq!(p.advance(&timeline, 0.05), Some(9));
         assert!(!p.playing);
         assert_eq!(p.advance(&timeline, 0.05), None);
+    }
+
+    #[test]
+    fn ticks_are_pixel_columns_in_their_topics_rows() {
+        let topic = |stamps_ns: Vec<u64>| TopicRow {
+            topic: "/t".into(),
+            schema_name: String::new(),
+            schema_encoding: String::new(),
+            message_encoding: String::new(),
+            message_count: stamps_ns.len() as u64,
+            rate_hz: None,
+            stamps_ns,
+        };
+        // 1 s over 10 px; rows of 6 points from 12 points down, 4.5 points tall, at 1 px per point.
+        let topics = [topic(vec![0, 250_000_000, 1_000_000_000, 2_000_000_000]), topic(vec![550_000_000])];
+        let image = tick_image(&topics, 0, 1e9, [10, 30], 1.0, 6.0);
+        let painted: Vec<(usize, usize)> = (0..30)
+            .flat_map(|y| (0..10).map(move |x| (x, y)))
+            .filter(|&(x, y)| image.pixels[y * 10 + x] != Color32::TRANSPARENT)
+            .collect();
+        // Topic 0: columns 0, 2 and 9 (the end of the span), rows 12..17 (12 + 4.5 rounds to 17); the
+        // message past the end is left out. Topic 1: column 5, rows 18..23.
+        let mut expected: Vec<(usize, usize)> =
+            (12..17).flat_map(|y| [0, 2, 9].map(|x| (x, y))).chain((18..23).map(|y| (5, y))).collect();
+        expected.sort_by_key(|&(x, y)| (y, x));
+        assert_eq!(painted, expected);
+        assert_eq!(image.pixels[12 * 10], tick_colour(0));
+        assert_eq!(image.pixels[18 * 10 + 5], tick_colour(1));
     }
 }

@@ -214,13 +214,13 @@ impl ViewerApp {
                     ctx.request_repaint_after(std::time::Duration::from_millis(50));
                 }
             }
-            Phase::Seeking { k, at, painted: true, cold, .. } => {
+            Phase::Seeking { k, index, at, painted: true, cold } => {
                 let ms = now.duration_since(at).as_secs_f64() * 1e3;
                 bench.seek_ms.push(ms);
                 bench.draw_cpu_ms.extend(cpu_ms);
                 if cold && let Some(session) = &self.session {
                     bench.cold_ms.push(ms);
-                    bench.cold_decode_ms.push(session.last_decode_ms);
+                    bench.cold_decode_ms.extend(session.decode_ms_of.get(&index));
                 }
                 if k + 1 < bench.plan.seeks {
                     // As a click: this pass moves the cursor and waits a little for the frame's decode (a
@@ -396,9 +396,12 @@ impl ViewerApp {
         report.workers = self.startup.workers;
         report.renderer = bench.plan.renderer.to_owned();
         if let Some(session) = &self.session {
-            // The reference decodes run alone: no wishes left, the decodes under way finished.
-            session.loader.want([], 0);
-            std::thread::sleep(std::time::Duration::from_millis(500));
+            // The reference decodes run alone: no wishes left, the decodes under way finished (or 2 s).
+            session.loader.want([], 0, 0);
+            let start = Instant::now();
+            while session.loader.busy() && start.elapsed().as_secs_f64() < 2.0 {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
             report.recording = session.info.name.clone();
             let frames: Vec<Arc<ViewFrame>> = (0..self.timeline.len())
                 .filter_map(|k| session.cache.peek(k).cloned())
@@ -427,9 +430,9 @@ fn playback_report(bench: &Bench, seconds: f64) -> PlaybackReport {
     slots.close();
     PlaybackReport {
         seconds,
-        frames_due: slots.due,
+        frames_due: slots.due(),
         drawn_on_time: slots.on_time,
-        dropped: slots.due - slots.on_time,
+        dropped: slots.dropped.len(),
         dropped_frames: slots.dropped,
         ui_frames: bench.ui_frames,
         longest_ui_gap_ms: bench.longest_gap_ms,
@@ -442,7 +445,6 @@ fn playback_report(bench: &Bench, seconds: f64) -> PlaybackReport {
 struct Slots {
     /// The frame the cursor is on, and whether a pass drew it yet.
     open: Option<(usize, bool)>,
-    due: usize,
     on_time: usize,
     /// The frames due and not drawn, in order.
     dropped: Vec<usize>,
@@ -458,7 +460,6 @@ impl Slots {
                 // The frames strictly between the last slot and this one (forward, across the loop).
                 let len = len.max(1);
                 let skipped = (current + len - at - 1) % len;
-                self.due += skipped;
                 self.dropped.extend((1..=skipped).map(|k| (at + k) % len));
                 self.open = Some((current, false));
             }
@@ -471,9 +472,13 @@ impl Slots {
         }
     }
 
+    /// Frames due: drawn on time or dropped.
+    fn due(&self) -> usize {
+        self.on_time + self.dropped.len()
+    }
+
     fn close(&mut self) {
         if let Some((at, shown)) = self.open.take() {
-            self.due += 1;
             self.on_time += usize::from(shown);
             if !shown {
                 self.dropped.push(at);
@@ -562,7 +567,7 @@ mod tests {
         slots.pass(9, Some(8), 10); // 9 due; the previous frame still on screen
         slots.pass(1, Some(1), 10); // 9 never drawn, 0 jumped over, 1 drawn at once
         slots.close();
-        assert_eq!((slots.due, slots.on_time), (4, 2));
+        assert_eq!((slots.due(), slots.on_time), (4, 2));
         assert_eq!(slots.dropped, [9, 0]);
     }
 

@@ -40,6 +40,8 @@ pub(super) struct Session {
     /// The inspected topic and time last asked of the loader.
     last_inspect: Option<(String, u64)>,
     pub(super) last_decode_ms: f64,
+    /// The last decode time of each frame decoded, ms (what the benchmark reports of the frame it seeked to).
+    pub(super) decode_ms_of: std::collections::HashMap<usize, f64>,
     /// Width of the last decoded panorama, px.
     pub(super) last_decode_width: u32,
     /// A BEV cell was picked for the first frame (the SDA samples show without a click).
@@ -96,6 +98,7 @@ impl ViewerApp {
                 match result {
                     Ok(frame) => {
                         session.last_decode_ms = decode_ms;
+                        session.decode_ms_of.insert(index, decode_ms);
                         session.last_decode_width = frame.texture_width();
                         if !session.cell_picked {
                             session.cell_picked = true;
@@ -183,6 +186,7 @@ impl ViewerApp {
             info,
             last_inspect: None,
             last_decode_ms: 0.0,
+            decode_ms_of: Default::default(),
             last_decode_width: 0,
             cell_picked: false,
         });
@@ -209,7 +213,7 @@ impl ViewerApp {
             order.extend((1..=AROUND_CURSOR).filter_map(|k| current.checked_sub(k)));
         }
         let known_size = session.shown.as_ref().map(|f| f.pano_size);
-        let mut wishes =
+        let wishes =
             wishes(&session.cache, current, &order, self.pano_need, playback.playing, known_size);
         // Paused, the frame on screen is urgent and the neighbours wait for a free worker; playing, the
         // frames ahead are what is needed next and take every worker.
@@ -221,10 +225,8 @@ impl ViewerApp {
         // Paused, the neighbours are not posted until the current frame is on screen (drawn by an earlier
         // pass): on two cores their decodes would slow the current one's and the pass that draws it.
         self.prefetch_held = !playback.playing && self.on_screen != Some(current) && wishes.len() > urgent;
-        if self.prefetch_held {
-            wishes.truncate(urgent);
-        }
-        session.loader.want(wishes, urgent);
+        let posted = if self.prefetch_held { urgent } else { wishes.len() };
+        session.loader.want(wishes, urgent, posted);
         if let Some(frame) = session.cache.get(current) {
             session.shown = Some(frame);
         }
@@ -345,7 +347,7 @@ mod tests {
         // The part decoded: nothing more while the view stays inside it, a new part once it pans out.
         let detail = |rect_px, denominator| {
             let image = Arc::new(egui::ColorImage::new([4, 4], vec![egui::Color32::BLACK; 16]));
-            Arc::new(PanoDetail { rect_px, image, denominator })
+            Arc::new(PanoDetail::new(rect_px, image, denominator))
         };
         let with = cached(1440, 5760).with_detail(detail(rect(1640.0, 820.0, 3080.0, 1540.0), 1));
         cache.insert(5, Arc::new(with), 5);
