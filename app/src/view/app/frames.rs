@@ -213,8 +213,7 @@ impl ViewerApp {
             order.extend((1..=AROUND_CURSOR).filter_map(|k| current.checked_sub(k)));
         }
         let known_size = session.shown.as_ref().map(|f| f.pano_size);
-        let wishes =
-            wishes(&session.cache, current, &order, self.pano_need, playback.playing, known_size);
+        let wishes = wishes(&session.cache, current, &order, self.pano_need, playback.playing, known_size);
         // Paused, the frame on screen is urgent and the neighbours wait for a free worker; playing, the
         // frames ahead are what is needed next and take every worker.
         let urgent = if playback.playing {
