@@ -260,23 +260,6 @@ impl Panorama {
         }
     }
 
-    /// [`Self::to_rgb8_scaled`] that gives up once `stop` is set (`Ok(None)`; see
-    /// [`image_decode::decode_rgb8_scaled_or_stop`]).
-    pub fn to_rgb8_scaled_or_stop(
-        &self,
-        wanted_width: u32,
-        stop: &std::sync::atomic::AtomicBool,
-    ) -> Result<Option<ScaledRgb8>> {
-        match self {
-            Panorama::Compressed { format, data, .. } => image_decode::decode_rgb8_scaled_or_stop(
-                &CompressedImage { header: Default::default(), format: format.clone(), data },
-                wanted_width,
-                stop,
-            ),
-            Panorama::Raw(_) => self.to_rgb8_scaled(wanted_width).map(Some),
-        }
-    }
-
     /// RGB pixels at 1/d of full size, d = [`image_decode::jpeg_scale_for`]`(width, wanted_width)` (at least
     /// `wanted_width` wide where the panorama is): see [`image_decode::decode_rgb8_scaled`]. A raw panorama
     /// is box-downscaled (decoder `"raw"`).

@@ -88,17 +88,6 @@ impl ViewFrame {
         Self::with_scaled(frame, scaled, max_texture_side)
     }
 
-    /// [`Self::decode_at`] that gives up once `stop` is set (`None`: a frame the user has left).
-    pub fn decode_at_or_stop(
-        frame: Frame,
-        wanted_width: u32,
-        max_texture_side: usize,
-        stop: &std::sync::atomic::AtomicBool,
-    ) -> Option<Self> {
-        let scaled = frame.pano.to_rgb8_scaled_or_stop(wanted_width, stop).transpose()?;
-        Some(Self::with_scaled(frame, scaled, max_texture_side))
-    }
-
     /// The frame with its panorama decoded as `scaled` (or why not).
     fn with_scaled(
         frame: Frame,

@@ -8,11 +8,11 @@
 use std::collections::{HashMap, VecDeque};
 use std::fmt::Display;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
 #[cfg(target_arch = "wasm32")]
-use std::{cell::RefCell, time::Duration};
+use std::{cell::RefCell, sync::atomic::AtomicBool, time::Duration};
 
 use pipeline::jobs::JobStatus;
 
@@ -260,8 +260,6 @@ struct Queue {
     /// Frames wanted, most urgent first, each with whether it is urgent (the frame on screen).
     wanted: VecDeque<(Wish, bool)>,
     in_flight: Vec<Wish>,
-    /// The prefetch decodes under way and the flag that stops each (set once the user has left its frame).
-    stops: Vec<(Wish, Arc<AtomicBool>)>,
     /// Prefetch decodes (not urgent) under way.
     prefetching: usize,
     /// Urgent decodes under way.
@@ -274,7 +272,7 @@ struct Queue {
 impl Queue {
     /// The next wish a worker may start: the first urgent one, else the first, while no urgent decode is
     /// under way (the frame on screen gets the cores) and below the prefetch limit.
-    fn take(&mut self) -> Option<(Wish, bool, Option<Arc<AtomicBool>>)> {
+    fn take(&mut self) -> Option<(Wish, bool)> {
         let at = match self.wanted.iter().position(|&(_, urgent)| urgent) {
             Some(at) => at,
             None if self.urgent_in_flight == 0
@@ -287,35 +285,18 @@ impl Queue {
         };
         let (wish, urgent) = self.wanted.remove(at)?;
         self.in_flight.push(wish);
-        let stop = if urgent {
+        if urgent {
             self.urgent_in_flight += 1;
-            None
         } else {
             self.prefetching += 1;
-            let stop = Arc::new(AtomicBool::new(false));
-            self.stops.push((wish, stop.clone()));
-            Some(stop)
-        };
-        Some((wish, urgent, stop))
-    }
-
-    /// Stops the prefetch decodes under way of frames `wishes` no longer names (the user has left them): on
-    /// two cores a neighbour's decode would otherwise share them with the next click's frame.
-    fn stop_left(&mut self, wishes: &[(Wish, bool)]) {
-        for (wish, stop) in &self.stops {
-            if !wishes.iter().any(|(w, _)| w.index == wish.index) {
-                stop.store(true, Ordering::Relaxed);
-            }
         }
+        Some((wish, urgent))
     }
 
     /// `wish` (taken as `urgent` or not) is decoded.
     fn done(&mut self, wish: Wish, urgent: bool) {
         if let Some(at) = self.in_flight.iter().position(|&k| k == wish) {
             self.in_flight.remove(at);
-        }
-        if let Some(at) = self.stops.iter().position(|(k, _)| *k == wish) {
-            self.stops.remove(at);
         }
         let count = if urgent { &mut self.urgent_in_flight } else { &mut self.prefetching };
         *count = count.saturating_sub(1);
@@ -347,9 +328,8 @@ struct Worker {
 
 impl Worker {
     /// Decodes `wish` and posts it; false once nobody listens.
-    /// Decodes `wish` and replies; a prefetch `stop`ped before its end replies nothing. False once the app
-    /// is gone.
-    fn decode(&self, wish: Wish, urgent: bool, stop: Option<&AtomicBool>) -> bool {
+    /// Decodes `wish` and replies. False once the app is gone.
+    fn decode(&self, wish: Wish, urgent: bool) -> bool {
         if let Some(region) = wish.region {
             let result =
                 load_detail(&self.opened.recording, &self.opened.frames, wish.index, wish.width, region)
@@ -369,14 +349,10 @@ impl Worker {
             wish.index,
             wish.width,
             self.max_texture_side.load(Ordering::Relaxed),
-            stop,
         )
-        .transpose()
-        .map(|result| result.map(Arc::new));
+        .map(Arc::new);
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         self.finished(wish, urgent);
-        // Stopped: the user left the frame.
-        let Some(result) = result else { return true };
         if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
             return false;
         }
@@ -417,7 +393,7 @@ impl Worker {
                     };
                 }
             };
-            if !self.decode(wish.0, wish.1, wish.2.as_deref()) {
+            if !self.decode(wish.0, wish.1) {
                 return;
             }
         }
@@ -431,7 +407,7 @@ impl Worker {
             _ => None,
         };
         match wish {
-            Some((wish, urgent, stop)) if self.decode(wish, urgent, stop.as_deref()) => {
+            Some((wish, urgent)) if self.decode(wish, urgent) => {
                 spawn("decoding a frame", move || self.run())
             }
             _ => self.scheduled.store(false, Ordering::Relaxed),
@@ -460,18 +436,12 @@ pub fn load_view_frame(
     index: usize,
     width: u32,
     max_texture_side: usize,
-    stop: Option<&AtomicBool>,
-) -> Result<Option<ViewFrame>, recording::Error> {
+) -> Result<ViewFrame, recording::Error> {
     let frame = frames::load_frame(recording, frames, index, tf)?;
     let deskewed = pipeline::deskew::deskew_to_pano_stamp(&frame, tf, pipeline::deskew::DEFAULT_ODOM_FRAME);
-    let view = match stop {
-        Some(stop) => ViewFrame::decode_at_or_stop(frame, width, max_texture_side, stop),
-        None => Some(ViewFrame::decode_at(frame, width, max_texture_side)),
-    };
-    Ok(view.map(|mut view| {
-        view.deskewed_points = deskewed.map(Arc::new);
-        view
-    }))
+    let mut view = ViewFrame::decode_at(frame, width, max_texture_side);
+    view.deskewed_points = deskewed.map(Arc::new);
+    Ok(view)
 }
 
 /// Decodes the rectangle `region` (recorded-panorama px) of frame `index`'s panorama at the scale a view
@@ -540,21 +510,17 @@ impl Loader {
         loader
     }
 
-    /// Replaces the wish list (most urgent first) with its first `posted` wishes, skipping frames already
-    /// being decoded at least as wide: wishes for frames the user has left are dropped before a worker
-    /// starts them, and prefetches under way of frames no wish names are stopped (the wishes past `posted`
-    /// are still wanted, only not yet). The first `urgent` wishes may take any worker; the others leave one
-    /// free for the next urgent wish.
-    pub fn want(&self, wishes: impl IntoIterator<Item = Wish>, urgent: usize, posted: usize) {
+    /// Replaces the wish list (most urgent first), skipping frames already being decoded at least as wide:
+    /// wishes for frames the user has left are dropped before a worker starts them. The first `urgent`
+    /// wishes may take any worker; the others leave one free for the next urgent wish.
+    pub fn want(&self, wishes: impl IntoIterator<Item = Wish>, urgent: usize) {
         let (lock, cvar) = &*self.worker.queue;
         if let Ok(mut q) = lock.lock() {
-            let wishes: Vec<(Wish, bool)> =
-                wishes.into_iter().enumerate().map(|(k, wish)| (wish, k < urgent)).collect();
-            q.stop_left(&wishes);
             let in_flight = q.in_flight.clone();
             q.wanted = wishes
                 .into_iter()
-                .take(posted)
+                .enumerate()
+                .map(|(k, wish)| (wish, k < urgent))
                 .filter(|(w, _)| {
                     !in_flight
                         .iter()
@@ -806,39 +772,21 @@ mod tests {
         // Two workers: one prefetch at a time, none while the frame on screen decodes.
         let mut q = Queue { prefetch_limit: 1, ..Queue::default() };
         let w = |index| Wish::frame(index, 720);
-        let take = |q: &mut Queue| q.take().map(|(wish, urgent, stop)| (wish, urgent, stop.is_some()));
         q.wanted = [(w(1), false), (w(2), false)].into();
-        assert_eq!(take(&mut q), Some((w(1), false, true)), "a prefetch can be stopped");
-        assert_eq!(take(&mut q), None, "one prefetch at a time");
+        assert_eq!(q.take(), Some((w(1), false)));
+        assert_eq!(q.take(), None, "one prefetch at a time");
         q.wanted.push_front((w(7), true));
-        assert_eq!(take(&mut q), Some((w(7), true, false)), "the frame on screen goes past the limit");
+        assert_eq!(q.take(), Some((w(7), true)), "the frame on screen goes past the limit");
         q.done(w(1), false);
-        assert_eq!(take(&mut q), None, "no prefetch while the frame on screen decodes");
+        assert_eq!(q.take(), None, "no prefetch while the frame on screen decodes");
         q.done(w(7), true);
-        assert_eq!(take(&mut q), Some((w(2), false, true)));
+        assert_eq!(q.take(), Some((w(2), false)));
         assert_eq!(q.in_flight, [w(2)]);
-        assert_eq!(take(&mut q), None, "nothing left");
+        assert_eq!(q.take(), None, "nothing left");
         // One worker: prefetch still runs.
         let mut single = Queue { prefetch_limit: 0, ..Queue::default() };
         single.wanted = [(w(3), false)].into();
-        assert_eq!(take(&mut single), Some((w(3), false, true)));
-    }
-
-    #[test]
-    fn prefetches_of_frames_left_are_stopped_and_the_rest_go_on() {
-        let mut q = Queue { prefetch_limit: 2, ..Queue::default() };
-        let w = |index| Wish::frame(index, 720);
-        q.wanted = [(w(4), false), (w(5), false)].into();
-        let (_, _, four) = q.take().unwrap();
-        let (_, _, five) = q.take().unwrap();
-        let (four, five) = (four.unwrap(), five.unwrap());
-        // The cursor moved next to 5: 4 is left, 5 still wanted (now urgent).
-        q.stop_left(&[(w(5), true), (w(6), false)]);
-        assert!(four.load(Ordering::Relaxed) && !five.load(Ordering::Relaxed));
-        q.done(w(4), false);
-        assert_eq!(q.stops.len(), 1, "a finished decode leaves the list");
-        q.done(w(5), false);
-        assert!(q.stops.is_empty());
+        assert_eq!(single.take(), Some((w(3), false)));
     }
 
     /// A 5760 x 2880 JPEG at quality 90 with a 20 000-point scan: the frame size of an Insta360 X4 walk.

@@ -397,7 +397,7 @@ impl ViewerApp {
         report.renderer = bench.plan.renderer.to_owned();
         if let Some(session) = &self.session {
             // The reference decodes run alone: no wishes left, the decodes under way finished (or 2 s).
-            session.loader.want([], 0, 0);
+            session.loader.want([], 0);
             let start = Instant::now();
             while session.loader.busy() && start.elapsed().as_secs_f64() < 2.0 {
                 std::thread::sleep(std::time::Duration::from_millis(5));

@@ -213,7 +213,8 @@ impl ViewerApp {
             order.extend((1..=AROUND_CURSOR).filter_map(|k| current.checked_sub(k)));
         }
         let known_size = session.shown.as_ref().map(|f| f.pano_size);
-        let wishes = wishes(&session.cache, current, &order, self.pano_need, playback.playing, known_size);
+        let mut wishes =
+            wishes(&session.cache, current, &order, self.pano_need, playback.playing, known_size);
         // Paused, the frame on screen is urgent and the neighbours wait for a free worker; playing, the
         // frames ahead are what is needed next and take every worker.
         let urgent = if playback.playing {
@@ -224,8 +225,10 @@ impl ViewerApp {
         // Paused, the neighbours are not posted until the current frame is on screen (drawn by an earlier
         // pass): on two cores their decodes would slow the current one's and the pass that draws it.
         self.prefetch_held = !playback.playing && self.on_screen != Some(current) && wishes.len() > urgent;
-        let posted = if self.prefetch_held { urgent } else { wishes.len() };
-        session.loader.want(wishes, urgent, posted);
+        if self.prefetch_held {
+            wishes.truncate(urgent);
+        }
+        session.loader.want(wishes, urgent);
         if let Some(frame) = session.cache.get(current) {
             session.shown = Some(frame);
         }
