@@ -1006,7 +1006,8 @@ mod tests {
             }
         }
         // Broken data is an error, not a stop.
-        let broken = compressed("jpeg", &test_jpegs(&pattern)[0].1[..200]);
+        let jpegs = test_jpegs(&pattern);
+        let broken = compressed("jpeg", &jpegs[0].1[..200]);
         assert!(decode_rgb8_scaled_or_stop(&broken, 100, &AtomicBool::new(false)).is_err());
     }
 
