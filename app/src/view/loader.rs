@@ -328,7 +328,6 @@ struct Worker {
 
 impl Worker {
     /// Decodes `wish` and posts it; false once nobody listens.
-    /// Decodes `wish` and replies. False once the app is gone.
     fn decode(&self, wish: Wish, urgent: bool) -> bool {
         if let Some(region) = wish.region {
             let result =
