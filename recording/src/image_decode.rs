@@ -13,7 +13,6 @@
 //!   when they are equal), invalid pixels are 0 (black).
 
 use std::io::Cursor;
-use std::sync::atomic::AtomicBool;
 
 use crate::msgs::types::{CompressedImage, Image};
 use crate::{Error, Result};
@@ -317,40 +316,6 @@ pub fn decode_rgb8_scaled(image: &CompressedImage<'_>, wanted_width: u32) -> Res
     })
 }
 
-/// [`decode_rgb8_scaled`] that gives up once `stop` is set (`Ok(None)`): natively a JPEG is decoded row by
-/// row through libjpeg-turbo's libjpeg API (as [`decode_rgb8_region`] does, the whole image its region), and
-/// `stop` is read before each row, so a decode for a frame the user has left ends within a row and frees
-/// its core. Where that decoder refuses, [`decode_rgb8_scaled`] runs to the end.
-pub fn decode_rgb8_scaled_or_stop(
-    image: &CompressedImage<'_>,
-    wanted_width: u32,
-    stop: &AtomicBool,
-) -> Result<Option<ScaledRgb8>> {
-    let format = compressed_format(image)?;
-    let (width, height) = image_size(image)?;
-    if format == CompressedFormat::Jpeg {
-        let denominator = jpeg_scale_for(width, wanted_width);
-        let whole = PixelRect {
-            x: 0,
-            y: 0,
-            width: width.div_ceil(denominator),
-            height: height.div_ceil(denominator),
-        };
-        match region::decode(image.data, denominator, whole, Some(stop)) {
-            Ok(Some(image)) => {
-                return Ok(Some(ScaledRgb8 {
-                    image,
-                    denominator,
-                    decoder: JpegBackend::LibjpegTurbo.name(),
-                }));
-            }
-            Ok(None) => return Ok(None),
-            Err(_) => {}
-        }
-    }
-    decode_rgb8_scaled(image, wanted_width).map(Some)
-}
-
 /// Decodes a JPEG at 1/`denominator` (one of [`JPEG_SCALE_DENOMINATORS`]) of its full size with one
 /// backend, to RGB (grey replicated, CMYK converted). Sizes are checked as in [`decode_rgb8`].
 pub fn decode_jpeg_with(backend: JpegBackend, data: &[u8], denominator: u32) -> Result<Rgb8Image> {
@@ -427,7 +392,7 @@ pub fn decode_rgb8_region(
     let denominator = jpeg_scale_for(width, wanted_width);
     let rect = scaled_region(full_rect, width, height, denominator)?;
     if format == CompressedFormat::Jpeg
-        && let Ok(Some(pixels)) = region::decode(image.data, denominator, rect, None)
+        && let Ok(pixels) = region::decode(image.data, denominator, rect)
     {
         return Ok(RegionRgb8 {
             image: pixels,
@@ -469,7 +434,6 @@ pub fn crop(image: &Rgb8Image, rect: PixelRect) -> Result<Rgb8Image> {
 #[cfg(not(target_arch = "wasm32"))]
 mod region {
     use std::ffi::{CStr, c_char, c_int, c_uint, c_ulong};
-    use std::sync::atomic::AtomicBool;
 
     use super::{MAX_PIXELS, PixelRect, Rgb8Image};
 
@@ -486,20 +450,13 @@ mod region {
             out: *mut u8,
             out_len: c_ulong,
             out_size: *mut c_uint,
-            stop: *const u8,
             message: *mut c_char,
             message_len: usize,
         ) -> c_int;
     }
 
-    /// `rect` of the JPEG scaled by 1/`denominator`, through libjpeg (the C side checks it lies inside);
-    /// `Ok(None)` when `stop` was set before the last row.
-    pub(super) fn decode(
-        data: &[u8],
-        denominator: u32,
-        rect: PixelRect,
-        stop: Option<&AtomicBool>,
-    ) -> Result<Option<Rgb8Image>, String> {
+    /// `rect` of the JPEG scaled by 1/`denominator`, through libjpeg (the C side checks it lies inside).
+    pub(super) fn decode(data: &[u8], denominator: u32, rect: PixelRect) -> Result<Rgb8Image, String> {
         let pixels = u64::from(rect.width) * u64::from(rect.height);
         if pixels == 0 || pixels > MAX_PIXELS {
             return Err(format!("region of {} x {} px", rect.width, rect.height));
@@ -509,8 +466,7 @@ mod region {
         let mut message = [0 as c_char; 200];
         // SAFETY: every pointer is valid for the length passed with it; the C side writes at most
         // `out.len()` bytes to `out`, two values to `size` and a NUL-terminated string within `message`,
-        // and returns (libjpeg's errors longjmp inside C, never across this call). `stop` is null or an
-        // `AtomicBool`, which has the size and alignment of a C `atomic_uchar`; C only loads it atomically.
+        // and returns (libjpeg's errors longjmp inside C, never across this call).
         let status = unsafe {
             hp_jpeg_decode_region(
                 data.as_ptr(),
@@ -523,35 +479,25 @@ mod region {
                 out.as_mut_ptr(),
                 out.len() as c_ulong,
                 size.as_mut_ptr(),
-                stop.map_or(std::ptr::null(), |s| s.as_ptr() as *const u8),
                 message.as_mut_ptr(),
                 message.len(),
             )
         };
-        if status == -2 {
-            return Ok(None);
-        }
         if status != 0 {
             // SAFETY: the C side NUL-terminates within the buffer (it was zeroed, and strncpy leaves the
             // last byte 0).
             let reason = unsafe { CStr::from_ptr(message.as_ptr()) };
             return Err(reason.to_string_lossy().into_owned());
         }
-        Ok(Some(Rgb8Image { width: rect.width, height: rect.height, data: out }))
+        Ok(Rgb8Image { width: rect.width, height: rect.height, data: out })
     }
 }
 
 #[cfg(target_arch = "wasm32")]
 mod region {
     use super::{PixelRect, Rgb8Image};
-    use std::sync::atomic::AtomicBool;
 
-    pub(super) fn decode(
-        _: &[u8],
-        _: u32,
-        _: PixelRect,
-        _: Option<&AtomicBool>,
-    ) -> Result<Option<Rgb8Image>, String> {
+    pub(super) fn decode(_: &[u8], _: u32, _: PixelRect) -> Result<Rgb8Image, String> {
         Err("libjpeg is not part of the browser build".to_owned())
     }
 }
@@ -980,35 +926,6 @@ mod tests {
         assert_eq!(rect(645, 0, 10, 10).scaled(645, 323, 2), None);
         assert_eq!(rect(5, 5, 0, 10).scaled(645, 323, 2), None);
         assert_eq!(rect(u32::MAX, 0, u32::MAX, 1).scaled(645, 323, 1), None);
-    }
-
-    #[test]
-    fn a_stoppable_decode_equals_the_scaled_decode_and_a_stopped_one_gives_nothing() {
-        let pattern = test_pattern(645, 323);
-        for (sampling, jpeg) in test_jpegs(&pattern) {
-            let image = compressed("jpeg", &jpeg);
-            for denominator in JPEG_SCALE_DENOMINATORS {
-                let wanted = 645u32.div_ceil(denominator);
-                let scaled = decode_rgb8_scaled(&image, wanted).unwrap();
-                let running = AtomicBool::new(false);
-                let ran = decode_rgb8_scaled_or_stop(&image, wanted, &running).unwrap().unwrap();
-                let case = format!("{sampling} 1/{denominator}");
-                assert_eq!(
-                    (ran.denominator, ran.image.width, ran.image.height),
-                    (denominator, scaled.image.width, scaled.image.height),
-                    "{case}"
-                );
-                assert!(ran.image.data == scaled.image.data, "{case}: the same pixels as the scaled decode");
-                let stopped = decode_rgb8_scaled_or_stop(&image, wanted, &AtomicBool::new(true)).unwrap();
-                if cfg!(not(target_arch = "wasm32")) {
-                    assert!(stopped.is_none(), "{case}: a stop set before the first row");
-                }
-            }
-        }
-        // Broken data is an error, not a stop.
-        let jpegs = test_jpegs(&pattern);
-        let broken = compressed("jpeg", &jpegs[0].1[..200]);
-        assert!(decode_rgb8_scaled_or_stop(&broken, 100, &AtomicBool::new(false)).is_err());
     }
 
     #[test]

@@ -9,7 +9,6 @@
  * around) are errors too, as TurboJPEG's decoder treats them in recording::image_decode. */
 
 #include <setjmp.h>
-#include <stdatomic.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <string.h>
@@ -47,12 +46,11 @@ static void hp_message(char *message, size_t message_len, const char *text) {
 
 /* Decodes columns [x, x + w) and rows [y, y + h) of the image scaled by 1/denom (output pixels) into `out`
  * (w * h * 3 bytes, packed RGB, row-major). `out_size` receives the scaled image's width and height.
- * `stop` (may be NULL) is read before each output row: once it is non-zero the decode gives up (a frame
- * the user has left). Returns 0, -2 when stopped, or -1 with a reason in `message`. */
+ * Returns 0, or -1 with a reason in `message`. */
 int hp_jpeg_decode_region(const unsigned char *data, unsigned long len, unsigned int denom, unsigned int x,
                           unsigned int y, unsigned int w, unsigned int h, unsigned char *out,
-                          unsigned long out_len, unsigned int *out_size, const atomic_uchar *stop,
-                          char *message, size_t message_len) {
+                          unsigned long out_len, unsigned int *out_size, char *message,
+                          size_t message_len) {
   struct jpeg_decompress_struct cinfo;
   struct hp_error err;
   /* volatile: read after a longjmp */
@@ -98,11 +96,6 @@ int hp_jpeg_decode_region(const unsigned char *data, unsigned long len, unsigned
   }
   JSAMPARRAY row = (*cinfo.mem->alloc_sarray)((j_common_ptr)&cinfo, JPOOL_IMAGE, cw * 3, 1);
   for (unsigned int k = 0; k < h; k++) {
-    if (stop && atomic_load_explicit(stop, memory_order_relaxed)) {
-      hp_message(message, message_len, "stopped");
-      jpeg_destroy_decompress(&cinfo);
-      return -2;
-    }
     if (jpeg_read_scanlines(&cinfo, row, 1) != 1) {
       hp_message(message, message_len, "the data ended before the region's last row");
       jpeg_destroy_decompress(&cinfo);
