@@ -1,10 +1,7 @@
 //! The equirectangular image widget the panorama and calibration views share: zoom / pan state, the
 //! pano-pixel <-> screen mapping across the wrapping seam, the tiled image and point squares. No data.
 
-use egui::{
-    Color32, ColorImage, Id, Painter, Pos2, Rect, Response, TextureHandle, TextureOptions, Ui, Vec2, pos2,
-    vec2,
-};
+use egui::{Color32, ColorImage, Id, Painter, Pos2, Rect, Response, TextureHandle, Ui, Vec2, pos2, vec2};
 use serde::{Deserialize, Serialize};
 
 /// The zoom / pan state, in recorded-panorama pixels (the centre column wraps).
@@ -198,25 +195,10 @@ pub fn paint_squares(
         key.add(u32::from_le_bytes(colour.to_array()));
     }
     let key = key.finish();
-    let kept: Option<(u64, Option<(TextureHandle, Rect)>)> = ctx.data(|d| d.get_temp(id));
-    let shown = match kept {
-        Some((k, shown)) if k == key => shown,
-        kept => {
-            let image = splat_squares(mapping, grid, points, size, ppp);
-            let shown = painted_part(&image, grid).map(|(part, at)| {
-                let texture = match kept.and_then(|(_, shown)| shown) {
-                    Some((mut texture, _)) => {
-                        texture.set(part, TextureOptions::NEAREST);
-                        texture
-                    }
-                    None => ctx.load_texture(format!("squares {id:?}"), part, TextureOptions::NEAREST),
-                };
-                (texture, at.rect(ppp))
-            });
-            ctx.data_mut(|d| d.insert_temp(id, (key, shown.clone())));
-            shown
-        }
-    };
+    let shown = crate::texture::keyed_texture(ctx, id, &format!("squares {id:?}"), key, || {
+        let image = splat_squares(mapping, grid, points, size, ppp);
+        painted_part(&image, grid).map(|(part, at)| (part, at.rect(ppp)))
+    });
     if let Some((texture, rect)) = shown {
         painter.image(texture.id(), rect, Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)), Color32::WHITE);
     }

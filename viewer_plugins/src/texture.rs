@@ -66,6 +66,38 @@ impl TextureCache {
     }
 }
 
+/// A texture of a view's own making kept in `ctx`'s temporary data under `id` between UI passes: remade by
+/// `make` when `key` (a hash of what it shows) changes, into the same handle. `make` gives the image and
+/// what the caller keeps with it (e.g. where it is drawn), or `None` when there is nothing to draw (the
+/// texture is then freed). Nearest-neighbour sampled: such images are drawn pixel for pixel.
+pub fn keyed_texture<T: Clone + Send + Sync + 'static>(
+    ctx: &egui::Context,
+    id: egui::Id,
+    name: &str,
+    key: u64,
+    make: impl FnOnce() -> Option<(ColorImage, T)>,
+) -> Option<(TextureHandle, T)> {
+    let kept: Option<(u64, Option<(TextureHandle, T)>)> = ctx.data(|d| d.get_temp(id));
+    match kept {
+        Some((k, shown)) if k == key => shown,
+        kept => {
+            let old = kept.and_then(|(_, shown)| shown).map(|(texture, _)| texture);
+            let shown = make().map(|(image, with)| {
+                let texture = match old {
+                    Some(mut texture) => {
+                        texture.set(image, TextureOptions::NEAREST);
+                        texture
+                    }
+                    None => ctx.load_texture(name, image, TextureOptions::NEAREST),
+                };
+                (texture, with)
+            });
+            ctx.data_mut(|d| d.insert_temp(id, (key, shown.clone())));
+            shown
+        }
+    }
+}
+
 /// How wide the views show the panorama this UI frame, in physical pixels of the whole 360-degree width:
 /// what the app decodes ahead (`fit_px`, at zoom 1) and for the frame on screen (`shown_px`, zoomed in).
 /// `visible`: the part of the panorama in view, in recorded-panorama px (columns may run past the seam).
