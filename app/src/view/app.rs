@@ -196,7 +196,6 @@ impl eframe::App for ViewerApp {
 impl ViewerApp {
     /// Once per frame before the UI: background replies, dropped files, playback, scheduling.
     fn frame_logic(&mut self, ctx: &egui::Context) {
-        self.drain(ctx);
         // Drag and drop opens the first dropped file (in the browser, once the page has read it).
         if let Some(file) = ctx.input(|i| i.raw.dropped_files.first().cloned()) {
             #[cfg(not(target_arch = "wasm32"))]
@@ -214,13 +213,19 @@ impl ViewerApp {
                 ctx.request_repaint();
             }
         }
-        let dt = ctx.input(|i| i.stable_dt) as f64;
-        if let Some(index) = self.persisted.playback.advance(&self.timeline, dt) {
+        let now_s = ctx.input(|i| i.time);
+        if let Some(index) = self.persisted.playback.advance_to(&self.timeline, now_s) {
             self.timeline.current = index;
         }
         if let Some(index) = self.timeline.seek_request.take() {
             self.seek(ctx, index);
         }
+        // The loader wakes the window only for the cursor's frame; told before the drain, so a frame that
+        // came without waking it is taken in here.
+        if let Some(session) = &self.session {
+            session.loader.await_frame(self.timeline.current);
+        }
+        self.drain(ctx);
         self.schedule();
         #[cfg(not(target_arch = "wasm32"))]
         self.live_prediction();
@@ -230,8 +235,12 @@ impl ViewerApp {
                 .max_texture_side
                 .store(ctx.input(|i| i.max_texture_side), std::sync::atomic::Ordering::Relaxed);
         }
-        if self.persisted.playback.playing || self.opening.is_some() {
+        if self.opening.is_some() {
             ctx.request_repaint();
+        }
+        // Playing, the next pass is when the cursor moves on; a decoded frame's arrival wakes one sooner.
+        if let Some(s) = self.persisted.playback.until_next_frame_s(&self.timeline) {
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(s + 0.001));
         }
         self.screenshot(ctx);
     }

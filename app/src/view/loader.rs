@@ -267,6 +267,9 @@ struct Queue {
     /// Prefetch decodes allowed at once: one worker fewer than the pool, so that a click's frame never
     /// waits behind a neighbour's decode (at least one).
     prefetch_limit: usize,
+    /// The frame the window waits for (the cursor's): only its decode wakes the window. `None`: every
+    /// urgent decode does.
+    awaited: Option<usize>,
 }
 
 impl Queue {
@@ -293,13 +296,14 @@ impl Queue {
         Some((wish, urgent))
     }
 
-    /// `wish` (taken as `urgent` or not) is decoded.
-    fn done(&mut self, wish: Wish, urgent: bool) {
+    /// `wish` (taken as `urgent` or not) is decoded; whether the window waits for it (see `awaited`).
+    fn done(&mut self, wish: Wish, urgent: bool) -> bool {
         if let Some(at) = self.in_flight.iter().position(|&k| k == wish) {
             self.in_flight.remove(at);
         }
         let count = if urgent { &mut self.urgent_in_flight } else { &mut self.prefetching };
         *count = count.saturating_sub(1);
+        urgent && self.awaited.is_none_or(|index| index == wish.index)
     }
 }
 
@@ -333,12 +337,12 @@ impl Worker {
             let result =
                 load_detail(&self.opened.recording, &self.opened.frames, wish.index, wish.width, region)
                     .map(Arc::new);
+            let sent = self.replies.send(Reply::Detail { index: wish.index, result }).is_ok();
             self.finished(wish, urgent);
-            if self.replies.send(Reply::Detail { index: wish.index, result }).is_err() {
-                return false;
+            if sent {
+                (self.wake)();
             }
-            (self.wake)();
-            return true;
+            return sent;
         }
         let start = web_time::Instant::now();
         let result = load_view_frame(
@@ -351,25 +355,27 @@ impl Worker {
         )
         .map(Arc::new);
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
-        self.finished(wish, urgent);
+        // Posted before the queue hears of it, so that a frame the window starts to wait for meanwhile is
+        // either seen awaited here or already in the replies when the window drains them (`await_frame`).
         if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
+            self.finished(wish, urgent);
             return false;
         }
-        // A prefetched frame changes nothing on screen: the next pass takes it in (waking the window for
-        // it would spend the cores on a pass while the next frame decodes).
-        if urgent {
+        // A frame the window does not wait for changes nothing on screen: the next pass takes it in (waking
+        // the window for it would spend the cores on a pass while the next frame decodes).
+        if self.finished(wish, urgent) {
             (self.wake)();
         }
         true
     }
 
-    /// Takes `wish` off the work under way.
-    fn finished(&self, wish: Wish, urgent: bool) {
-        if let Ok(mut q) = self.queue.0.lock() {
-            q.done(wish, urgent);
-            // A worker held back by the prefetch limit may start now.
-            self.queue.1.notify_all();
-        }
+    /// Takes `wish` off the work under way; whether the window waits for it.
+    fn finished(&self, wish: Wish, urgent: bool) -> bool {
+        let Ok(mut q) = self.queue.0.lock() else { return false };
+        let awaited = q.done(wish, urgent);
+        // A worker held back by the prefetch limit may start now.
+        self.queue.1.notify_all();
+        awaited
     }
 
     /// A thread's loop: waits for wishes and decodes them until the loader goes.
@@ -532,6 +538,14 @@ impl Loader {
                 let worker = self.worker.clone();
                 spawn("decoding a frame", move || worker.run());
             }
+        }
+    }
+
+    /// The frame the window waits for from now on (the cursor's): of the frames decoded, only its wakes
+    /// the window. A frame posted before this call woke nobody: drain the replies after it.
+    pub fn await_frame(&self, index: usize) {
+        if let Ok(mut q) = self.worker.queue.0.lock() {
+            q.awaited = Some(index);
         }
     }
 
@@ -786,6 +800,25 @@ mod tests {
         let mut single = Queue { prefetch_limit: 0, ..Queue::default() };
         single.wanted = [(w(3), false)].into();
         assert_eq!(single.take(), Some((w(3), false)));
+    }
+
+    #[test]
+    fn only_the_awaited_frame_wakes_the_window() {
+        let w = |index| Wish::frame(index, 720);
+        let mut q = Queue { prefetch_limit: 1, ..Queue::default() };
+        q.wanted = [(w(4), true), (w(5), true), (w(6), false)].into();
+        let taken: Vec<_> = std::iter::from_fn(|| q.take()).collect();
+        assert_eq!(taken.len(), 2, "the prefetch waits while urgent decodes run");
+        assert!(q.done(w(5), true), "nothing awaited yet: every urgent decode wakes");
+        q.awaited = Some(4);
+        assert!(q.done(w(4), true), "the cursor's frame");
+        q.wanted = [(w(5), true), (w(6), false)].into();
+        let taken = q.take().unwrap();
+        assert!(!q.done(taken.0, true), "playing, a frame ahead arrives silently");
+        let taken = q.take().unwrap();
+        assert_eq!(taken, (w(6), false));
+        q.awaited = Some(6);
+        assert!(!q.done(w(6), false), "a prefetch never wakes it");
     }
 
     /// A 5760 x 2880 JPEG at quality 90 with a 20 000-point scan: the frame size of an Insta360 X4 walk.

@@ -30,22 +30,10 @@ fn paint_ticks(
     }
     let key = key.finish();
     let id = egui::Id::unique("timeline ticks");
-    let kept: Option<(u64, egui::TextureHandle)> = ctx.data(|d| d.get_temp(id));
-    let texture = match kept {
-        Some((k, texture)) if k == key => texture,
-        kept => {
-            let image = tick_image(topics, first_ns, span_ns, [w, h], ppp, row_h);
-            let texture = match kept {
-                Some((_, mut texture)) => {
-                    texture.set(image, egui::TextureOptions::NEAREST);
-                    texture
-                }
-                None => ctx.load_texture("timeline ticks", image, egui::TextureOptions::NEAREST),
-            };
-            ctx.data_mut(|d| d.insert_temp(id, (key, texture.clone())));
-            texture
-        }
-    };
+    let shown = viewer_plugins::texture::keyed_texture(ctx, id, "timeline ticks", key, || {
+        Some((tick_image(topics, first_ns, span_ns, [w, h], ppp, row_h), ()))
+    });
+    let Some((texture, ())) = shown else { return };
     painter.image(texture.id(), rect, Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0)), Color32::WHITE);
 }
 
@@ -97,15 +85,55 @@ pub struct Playback {
     /// Playback clock, seconds since the first frame.
     #[serde(skip)]
     pub clock_s: f64,
+    /// Wall time of the last `advance_to` while playing (egui's `input.time`, s).
+    #[serde(skip)]
+    wall_s: Option<f64>,
 }
 
 impl Default for Playback {
     fn default() -> Self {
-        Self { playing: false, speed: 1.0, loop_at_end: true, clock_s: 0.0 }
+        Self { playing: false, speed: 1.0, loop_at_end: true, clock_s: 0.0, wall_s: None }
     }
 }
 
 impl Playback {
+    /// Advances the clock to wall time `now_s` (egui's `input.time`, which keeps counting between passes):
+    /// by the time since the last call while playing, none on the first call of a play. egui's `stable_dt`
+    /// is not wall time once passes are paced (`until_next_frame_s`): after a pass that asked for no
+    /// immediate repaint it is a guess of 1/60 s.
+    pub fn advance_to(&mut self, timeline: &Timeline, now_s: f64) -> Option<usize> {
+        let dt_s = match self.wall_s {
+            Some(last) if self.playing => (now_s - last).max(0.0),
+            _ => 0.0,
+        };
+        let index = self.advance(timeline, dt_s);
+        self.wall_s = self.playing.then_some(now_s);
+        index
+    }
+
+    /// Playing, the wall time in seconds until the cursor moves to another frame (at the current speed,
+    /// across the loop); `None` when paused. Passes are paced by it: a window that repaints continuously
+    /// under a software renderer takes the cores the next frame's decode needs.
+    pub fn until_next_frame_s(&self, timeline: &Timeline) -> Option<f64> {
+        if !self.playing || timeline.is_empty() || self.speed <= 0.0 {
+            return None;
+        }
+        let last = timeline.len() - 1;
+        let end = timeline.seconds_of(last);
+        let first = *timeline.stamps_ns.first()?;
+        let at = first + (self.clock_s.max(0.0) * 1e9) as u64;
+        let current = timeline.stamps_ns.partition_point(|&s| s <= at).saturating_sub(1);
+        let next_s = if current < last {
+            timeline.seconds_of(current + 1)
+        } else if self.loop_at_end {
+            // The last frame's period, as `advance` keeps it on screen before the loop.
+            end + if last > 0 { end / last as f64 } else { 0.0 }
+        } else {
+            return None;
+        };
+        Some(((next_s - self.clock_s) / self.speed as f64).max(0.0))
+    }
+
     /// Advances the clock by `dt_s` of wall time and returns the frame playback wants now.
     pub fn advance(&mut self, timeline: &Timeline, dt_s: f64) -> Option<usize> {
         if !self.playing || timeline.is_empty() {
@@ -275,6 +303,30 @@ mod tests {
         assert_eq!(p.advance(&timeline, 0.05), Some(9));
         assert!(!p.playing);
         assert_eq!(p.advance(&timeline, 0.05), None);
+    }
+
+    #[test]
+    fn playback_runs_on_wall_time_and_says_when_the_next_frame_is_due() {
+        let timeline = Timeline::new((0..10).map(|k| 1_000 + k * 100_000_000).collect());
+        let mut p = Playback { playing: true, speed: 2.0, ..Default::default() };
+        assert_eq!(p.advance_to(&timeline, 50.0), Some(0), "a play starts where the clock is");
+        let due = p.until_next_frame_s(&timeline).unwrap();
+        assert!((due - 0.05).abs() < 1e-6, "frame 1 is 0.1 s on, at 2x: {due}");
+        assert_eq!(p.advance_to(&timeline, 50.3), Some(6), "0.3 s of wall time at 2x");
+        let due = p.until_next_frame_s(&timeline).unwrap();
+        assert!((due - 0.05).abs() < 1e-6, "{due}");
+        p.clock_s = 0.95;
+        let due = p.until_next_frame_s(&timeline).unwrap();
+        assert!((due - 0.025).abs() < 1e-6, "the last frame keeps its period before the loop: {due}");
+        p.playing = false;
+        assert_eq!(p.until_next_frame_s(&timeline), None);
+        assert_eq!(p.advance_to(&timeline, 60.0), None);
+        p.playing = true;
+        p.clock_s = 0.0;
+        assert_eq!(p.advance_to(&timeline, 70.0), Some(0), "paused time does not count");
+        p.loop_at_end = false;
+        p.clock_s = 0.95;
+        assert_eq!(p.until_next_frame_s(&timeline), None, "no loop: nothing is due after the last frame");
     }
 
     #[test]

@@ -228,6 +228,7 @@ impl ViewerApp {
         if self.prefetch_held {
             wishes.truncate(urgent);
         }
+        session.loader.await_frame(current);
         session.loader.want(wishes, urgent);
         if let Some(frame) = session.cache.get(current) {
             session.shown = Some(frame);
