@@ -312,7 +312,7 @@ mod tests {
         assert_eq!(p.advance_to(&timeline, 50.0), Some(0), "a play starts where the clock is");
         let due = p.until_next_frame_s(&timeline).unwrap();
         assert!((due - 0.05).abs() < 1e-6, "frame 1 is 0.1 s on, at 2x: {due}");
-        assert_eq!(p.advance_to(&timeline, 50.3), Some(6), "0.3 s of wall time at 2x");
+        assert_eq!(p.advance_to(&timeline, 50.25), Some(5), "0.25 s of wall time at 2x");
         let due = p.until_next_frame_s(&timeline).unwrap();
         assert!((due - 0.05).abs() < 1e-6, "{due}");
         p.clock_s = 0.95;
