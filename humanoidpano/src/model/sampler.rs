@@ -62,16 +62,28 @@ fn for_each_tap(
     if !(u.is_finite() && v.is_finite()) || width == 0 || height == 0 {
         return;
     }
-    // Keep far-away samples from overflowing the integer conversion; they read padding either way.
-    let limit = 4.0 * (width.max(height) as f32) + 4.0;
-    let x = (u - 0.5).clamp(-limit, limit);
-    let y = (v - 0.5).clamp(-limit, limit);
-    let x0 = x.floor();
-    let y0 = y.floor();
-    let fx = x - x0;
-    let fy = y - y0;
-    let (x0, y0) = (x0 as i64, y0 as i64);
     let (w, h) = (width as i64, height as i64);
+    // Rows (and, with zero padding, columns) far away read padding either way: clamped, they cannot
+    // overflow the integer conversion. Wrapped columns are reduced modulo the width instead, at any
+    // offset (360 degrees and more), in f64: the floor and the fraction of an f32 are exact there, so a
+    // location inside the map reads bit for bit what it read before, and the wrapped column is exact.
+    let limit = 4.0 * (width.max(height) as f32) + 4.0;
+    let y = (v - 0.5).clamp(-limit, limit);
+    let y0 = y.floor();
+    let fy = y - y0;
+    let y0 = y0 as i64;
+    let (x0, fx) = match padding {
+        SamplerPadding::WrapColumns => {
+            let x = f64::from(u - 0.5);
+            let x0 = x.floor();
+            (x0.rem_euclid(width as f64) as i64 % w, (x - x0) as f32)
+        }
+        SamplerPadding::Zeros => {
+            let x = (u - 0.5).clamp(-limit, limit);
+            let x0 = x.floor();
+            (x0 as i64, x - x0)
+        }
+    };
     // (dx, dy, weight, dweight/dx, dweight/dy)
     let corners = [
         (0, 0, (1.0 - fx) * (1.0 - fy), -(1.0 - fy), -(1.0 - fx)),
@@ -358,6 +370,28 @@ mod tests {
         let zeros = bilinear_taps(0.0, 0.5, 4, 1, SamplerPadding::Zeros);
         let total: f32 = zeros.iter().map(|t| t.weight).sum();
         assert_eq!(total, 0.5);
+    }
+
+    #[test]
+    fn wrapped_columns_wrap_at_any_offset() {
+        let (w, h) = (16usize, 8usize);
+        let near = bilinear_taps(3.25, 2.75, w, h, SamplerPadding::WrapColumns);
+        for turns in [1.0f32, -1.0, 5.0, -7.0, 100.0, -1000.0] {
+            let far = bilinear_taps(3.25 + turns * w as f32, 2.75, w, h, SamplerPadding::WrapColumns);
+            assert_eq!(far, near, "{turns} turns round the panorama");
+        }
+        // Just left of the seam: columns w - 1 and 0, as a location one turn on.
+        let seam = bilinear_taps(0.25, 0.5, w, h, SamplerPadding::WrapColumns);
+        let read: Vec<_> = seam.iter().filter(|t| t.weight > 0.0).map(|t| (t.cell, t.weight)).collect();
+        assert_eq!(read, [(w - 1, 0.25), (0, 0.75)]);
+        assert_eq!(bilinear_taps(0.25 + 40.0 * w as f32, 0.5, w, h, SamplerPadding::WrapColumns), seam);
+        // Huge offsets still give valid cells, and nothing for zero padding.
+        for u in [1e20f32, -3e30, f32::MAX] {
+            let taps = bilinear_taps(u, 2.0, w, h, SamplerPadding::WrapColumns);
+            assert_eq!(taps.len(), 4);
+            assert!(taps.iter().all(|t| t.cell < w * h && t.weight.is_finite()), "{u}: {taps:?}");
+            assert!(bilinear_taps(u, 2.0, w, h, SamplerPadding::Zeros).is_empty());
+        }
     }
 
     #[test]
