@@ -156,3 +156,62 @@ fn deskewed_points_of_a_walk_land_on_the_surfaces_they_hit() -> Result<()> {
     }
     Ok(())
 }
+
+/// The depth the model sees (`pipeline::model_io`): each frame's own scan and, with `--accumulate 0.5`, the
+/// scans of the frames of the half second before, all moved to the panorama stamp with the recording's
+/// `/tf`. Placed with the true pose at the stamp, every point lies within 2 cm of a surface of the scene,
+/// and the accumulated depth observes more grid cells than the frame's scan alone.
+#[test]
+fn accumulated_model_depth_lands_on_surfaces_and_observes_more_cells() -> Result<()> {
+    use humanoidpano::model::ModelConfig;
+    use pipeline::model_io::{DepthOptions, depth_observed_mask, frame_depth, frame_gravity, frame_points};
+    use pipeline::source::Source;
+
+    let config = SynthConfig {
+        seed: 3,
+        duration_s: 1.2,
+        lidar: Mid360 { range_noise_m: 0.0, ..Mid360::default() },
+        ..SynthConfig::default()
+    };
+    let mut world = World::new(config)?;
+    world.walk.speed_mps = 1.0;
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("walk.mcap");
+    record(&world, &path, &RecordOptions { pano_width: 64, ..RecordOptions::default() }, &mut |_| {})?;
+    let source = Source::open(&path)?;
+    let boxes: Vec<Aabb> = world.scene.boxes.iter().map(|b| b.aabb).collect();
+    let cfg = ModelConfig::tiny();
+    let window = DepthOptions::new(0.5)?;
+    assert!(DepthOptions::new(-1.0).is_err() && DepthOptions::new(f64::NAN).is_err());
+    let (mut own_cells, mut accumulated_cells, mut worst_m) = (0usize, 0usize, 0.0f64);
+    for i in 6..source.frames.len() {
+        let frame = source.frame(i)?;
+        let earlier = source.scans_before(i, window.accumulate_s);
+        ensure!((4..=5).contains(&earlier.len()), "frame {i}: {} earlier scans in 0.5 s", earlier.len());
+        let own = frame.scan.as_ref().context("a scan")?.points.len();
+        let points = frame_points(&frame, &source.tf, &earlier);
+        ensure!(points.len() == own + earlier.iter().map(|s| s.points.len()).sum::<usize>());
+        let odom_from_lidar = world.odom_from_lidar(frame.pano_stamp_ns);
+        for p in &points {
+            worst_m = worst_m
+                .max(distance_to_scene(&boxes, odom_from_lidar.transform_point(p.position.as_dvec3())));
+        }
+        let gravity = frame_gravity(&frame, &source.tf);
+        let count = |earlier: &[humanoidpano::LidarScan]| -> Result<usize> {
+            let depth = frame_depth(&frame, &source.tf, earlier, &cfg)?;
+            Ok(depth_observed_mask(&cfg, &depth, &gravity)?.iter().filter(|&&m| m != 0).count())
+        };
+        own_cells += count(&[])?;
+        accumulated_cells += count(&earlier)?;
+    }
+    eprintln!(
+        "accumulating 0.5 s: {own_cells} -> {accumulated_cells} depth-observed cells; worst point {worst_m:.4} m \
+         from a surface"
+    );
+    ensure!(worst_m <= 0.02, "an accumulated point lies {worst_m} m from every surface");
+    ensure!(
+        accumulated_cells as f64 > 1.2 * own_cells as f64,
+        "accumulation observed {accumulated_cells} cells against {own_cells}"
+    );
+    Ok(())
+}

@@ -346,6 +346,8 @@ fn pd_attention_layer_matches_the_pytorch_reference() -> Result<()> {
                 num_points: points,
                 padding,
                 dropout: 0.0,
+                // The fixture's layer applies `value_proj` (scripts/torch_reference.py).
+                use_value_proj: true,
                 ..Default::default()
             },
         };
@@ -585,6 +587,62 @@ fn training_fits_one_frame() -> Result<()> {
     }
     assert!(first > 2.0, "initial loss {first} should be near ln 21");
     assert!(last < 0.5 * first, "loss {first} -> {last}");
+    Ok(())
+}
+
+/// Every tensor of `varmap`, by name, as bits.
+fn weight_bits(varmap: &candle_nn::VarMap) -> Result<Vec<(String, Vec<u32>)>> {
+    let data = varmap.data().lock().map_err(|_| anyhow::anyhow!("varmap lock"))?;
+    let mut out = Vec::new();
+    for (name, var) in data.iter() {
+        let values = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+        out.push((name.clone(), values.into_iter().map(f32::to_bits).collect()));
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// One seed gives the same weights twice, bit for bit, after initialisation and after training steps with
+/// dropout on (the dropout masks come from the seed and the step); another seed gives other weights.
+#[test]
+fn seeded_training_gives_identical_weights() -> Result<()> {
+    use humanoidpano::model::train::Example;
+    let cfg = tiny_test_config();
+    assert!(cfg.view_transform.ffn_dropout > 0.0 && cfg.view_transform.attention.dropout > 0.0);
+    let queries = test_queries(&cfg);
+    let labels: Vec<Option<u8>> = (0..cfg.grid.cell_count()).map(|c| Some((c % 3) as u8)).collect();
+    let (target, mask) = one_hot_targets(&labels, cfg.n_classes, 12, 12, &DEV)?;
+    let pixels = cfg.input_channels() * cfg.image_height * cfg.image_width;
+    let image: Vec<f32> = (0..pixels).map(|k| ((k * 7919) % 1000) as f32 / 1000.0).collect();
+    let image = Tensor::from_vec(image, (cfg.input_channels(), cfg.image_height, cfg.image_width), &DEV)?;
+    let ex = Example { image, queries: queries.to_query_set(&DEV)?, target, mask };
+    let run = |seed: u64, steps: usize| -> Result<(Vec<(String, Vec<u32>)>, Vec<u32>)> {
+        let mut trainer = Trainer::new(&cfg, TrainerParams { seed, ..Default::default() })?;
+        let mut losses = Vec::new();
+        for _ in 0..steps {
+            losses.push(trainer.train_step(std::slice::from_ref(&ex))?.to_bits());
+        }
+        Ok((weight_bits(&trainer.varmap)?, losses))
+    };
+    let (init_a, _) = run(5, 0)?;
+    let (init_b, _) = run(5, 0)?;
+    assert!(!init_a.is_empty());
+    assert_eq!(init_a, init_b, "the same seed draws the same initial weights");
+    let (trained_a, losses_a) = run(5, 3)?;
+    let (trained_b, losses_b) = run(5, 3)?;
+    assert_eq!(losses_a, losses_b);
+    assert_eq!(trained_a, trained_b, "the same seed trains to the same weights");
+    assert_ne!(trained_a, init_a, "the steps changed the weights");
+    // Every randomly drawn tensor differs under another seed. Constant ones (biases, norms) stay, and so
+    // does 360BEV's fixed grid of initial sampling offsets.
+    let (other, _) = run(6, 0)?;
+    let is_drawn = |(name, bits): &(String, Vec<u32>)| {
+        !name.ends_with("sampling_offsets.bias") && bits.iter().any(|&v| v != bits[0])
+    };
+    let drawn: Vec<_> = other.iter().zip(&init_a).filter(|(_, a)| is_drawn(a)).collect();
+    assert!(drawn.len() >= 20, "{} of {} tensors are drawn", drawn.len(), init_a.len());
+    let same: Vec<&String> = drawn.iter().filter(|(o, a)| o.1 == a.1).map(|(_, a)| &a.0).collect();
+    assert!(same.is_empty(), "seed 6 drew these as seed 5 did: {same:?}");
     Ok(())
 }
 

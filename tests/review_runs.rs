@@ -289,9 +289,9 @@ fn review_runs_the_model_given_weights() -> Result<()> {
         &mut |_| {},
     )?;
     assert!(
-        (accuracy - evaluation.metrics.acc).abs() < 0.01,
+        (accuracy - evaluation.camera_visible.acc).abs() < 0.01,
         "review {accuracy} vs eval {}",
-        evaluation.metrics.acc
+        evaluation.camera_visible.acc
     );
     // Without weights the same file has no predictions to score.
     let plain = review::measure::review_run(&path, &options, None, &mut |_| {}, &|| false)

@@ -183,6 +183,8 @@ fn eval_args(files: Vec<PathBuf>) -> crate::eval::EvalArgs {
         frame_stride: 1,
         logit_adjust: LogitAdjust { tau: 0.0 },
         exclude_void: false,
+        protocol: pipeline::eval::Protocol::CameraVisible,
+        accumulate: crate::train::Accumulate::default(),
     }
 }
 
@@ -220,6 +222,7 @@ fn infer_args(input: &Path, out: PathBuf) -> crate::infer::InferArgs {
         out,
         trace_stride: 10,
         logit_adjust: LogitAdjust { tau: 0.0 },
+        accumulate: crate::train::Accumulate::default(),
     }
 }
 
@@ -322,10 +325,13 @@ fn every_command_that_takes_a_file_takes_a_bag_folder() -> Result<()> {
     let (from_bag, from_file) = (scores(&walk.bag)?, scores(&walk.file)?);
     assert_eq!(from_bag.frames, walk.frames);
     assert_eq!(from_bag.frames, from_file.frames);
-    assert_eq!(format!("{:?}", from_bag.metrics), format!("{:?}", from_file.metrics));
+    assert_eq!(format!("{:?}", from_bag.camera_visible), format!("{:?}", from_file.camera_visible));
     eprintln!(
         "eval: {} frames, Acc {:.4}, mIoU {:.4} (the file: Acc {:.4})",
-        from_bag.frames, from_bag.metrics.acc, from_bag.metrics.m_iou, from_file.metrics.acc
+        from_bag.frames,
+        from_bag.camera_visible.acc,
+        from_bag.camera_visible.m_iou,
+        from_file.camera_visible.acc
     );
 
     // infer: one MCAP file with every message of the bag and a prediction and a trace per frame.
@@ -362,6 +368,8 @@ fn every_command_that_takes_a_file_takes_a_bag_folder() -> Result<()> {
         no_sda: false,
         no_sgc: false,
         zero_padding: false,
+        value_proj: false,
+        accumulate: crate::train::Accumulate::default(),
         class_balance: 0.0,
     })?;
     Weights::load(&weights)?.model()?;

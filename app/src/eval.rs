@@ -8,10 +8,10 @@ use anyhow::{Context as _, Result, bail};
 use humanoidpano::classes::CLASSES;
 use humanoidpano::metrics::Metrics;
 use humanoidpano::model::weights::Weights;
-use pipeline::eval::{EvalOptions, Evaluation, MeasuredSplit, evaluate};
+use pipeline::eval::{EvalOptions, Evaluation, MeasuredSplit, Protocol, evaluate};
 
 use crate::progress;
-use crate::train::LogitAdjust;
+use crate::train::{Accumulate, LogitAdjust};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -36,9 +36,23 @@ pub struct EvalArgs {
     pub frame_stride: usize,
     #[command(flatten)]
     pub logit_adjust: LogitAdjust,
-    /// Ignore void cells (an option; the paper counts void as a class).
+    /// Leave void out as 360BEV's `ignore_index` does: cells of void truth and cells predicted void (an
+    /// option; the paper counts void as a class).
     #[arg(long)]
     pub exclude_void: bool,
+    /// Which cells the tables score: `depth-observed` (360BEV's: the cells the frame's depth points fall
+    /// in) or `camera-visible` (every cell of the ground truth the camera sees). `--json` gives both.
+    #[arg(long, default_value = "camera-visible", value_parser = parse_protocol)]
+    pub protocol: Protocol,
+    #[command(flatten)]
+    pub accumulate: Accumulate,
+}
+
+fn parse_protocol(s: &str) -> Result<Protocol> {
+    Protocol::from_name(s).with_context(|| {
+        let names: Vec<&str> = Protocol::ALL.iter().map(|p| p.name()).collect();
+        format!("expected one of {}, got {s:?}", names.join(", "))
+    })
 }
 
 fn parse_noise(s: &str) -> Result<(f64, f64)> {
@@ -56,10 +70,18 @@ struct Report<'a> {
     method: String,
     frames: usize,
     noise_deg: Option<(f64, f64)>,
+    /// The accumulation window of the depth, seconds.
+    accumulate_s: f64,
+    /// The metrics of `--protocol` (the same object as one of the two below).
+    protocol: Protocol,
     metrics: &'a Metrics,
+    #[serde(rename = "depth-observed")]
+    depth_observed: &'a Metrics,
+    #[serde(rename = "camera-visible")]
+    camera_visible: &'a Metrics,
     class_names: Vec<&'static str>,
-    /// Scored cells split by whether a depth point falls in them (model runs only).
-    measured: Option<MeasuredSplit>,
+    /// The camera-visible cells split by whether a depth point falls in them (the observed-cell fraction).
+    measured: MeasuredSplit,
 }
 
 /// One line on how the scored cells split into measured ones and the rest.
@@ -94,33 +116,43 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if !args.baseline && model.is_none() {
         bail!("--weights is required unless --baseline");
     }
+    let depth = args.accumulate.options(weights.as_ref())?;
     let options = EvalOptions {
         noise_deg: args.noise,
         frame_stride: args.frame_stride,
         adjustment: adjustment.as_deref(),
         exclude_void: args.exclude_void,
+        depth,
     };
     let mut bars = progress::FileBars::new("eval");
-    let Evaluation { frames, metrics, measured } =
-        evaluate(&args.files, &cfg, model.as_ref(), &options, &mut |p| bars.show(p))?;
+    let evaluation = evaluate(&args.files, &cfg, model.as_ref(), &options, &mut |p| bars.show(p))?;
+    let Evaluation { frames, measured, .. } = evaluation;
     let method = if model.is_some() { cfg.name.clone() } else { "majority baseline".to_string() };
+    let metrics = evaluation.metrics(args.protocol);
     if args.json {
         let report = Report {
             method,
             frames,
             noise_deg: args.noise,
-            metrics: &metrics,
+            accumulate_s: depth.accumulate_s,
+            protocol: args.protocol,
+            metrics,
+            depth_observed: &evaluation.depth_observed,
+            camera_visible: &evaluation.camera_visible,
             class_names: CLASSES.iter().map(|c| c.name).collect(),
             measured,
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    print_tables(&method, frames, args.noise, &metrics);
-    if let Some(split) = &measured {
-        println!();
-        println!("{}", measured_line(split));
-    }
+    let scope = format!(
+        "{frames} frames, protocol {}, depth from the scans of {} s",
+        args.protocol.name(),
+        depth.accumulate_s
+    );
+    print_tables(&method, &scope, args.noise, metrics);
+    println!();
+    println!("{}", measured_line(&measured));
     Ok(())
 }
 
@@ -129,12 +161,12 @@ fn pct(x: f64) -> String {
 }
 
 /// Table 1/3 row (Acc, mRecall, mPrecision, mIoU) and Table 5 row (mIoU and per-class IoU).
-fn print_tables(method: &str, frames: usize, noise: Option<(f64, f64)>, m: &Metrics) {
+fn print_tables(method: &str, scope: &str, noise: Option<(f64, f64)>, m: &Metrics) {
     let (pitch, roll) = match noise {
         Some((p, r)) => (format!("{p}"), format!("{r}")),
         None => ("-".into(), "-".into()),
     };
-    println!("{frames} frames");
+    println!("{scope}");
     println!("| Method | Pitch | Roll | Acc | mRecall | mPrecision | mIoU |");
     println!("|---|---|---|---|---|---|---|");
     println!(

@@ -9,7 +9,7 @@ use humanoidpano::model::weights::Weights;
 use pipeline::infer::{InferOptions, InferSummary, infer_recording};
 
 use crate::progress;
-use crate::train::LogitAdjust;
+use crate::train::{Accumulate, LogitAdjust};
 
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -29,6 +29,8 @@ pub struct InferArgs {
     pub trace_stride: usize,
     #[command(flatten)]
     pub logit_adjust: LogitAdjust,
+    #[command(flatten)]
+    pub accumulate: Accumulate,
 }
 
 pub fn run(args: InferArgs) -> Result<()> {
@@ -36,7 +38,8 @@ pub fn run(args: InferArgs) -> Result<()> {
         Weights::load(&args.weights).with_context(|| format!("loading {}", args.weights.display()))?;
     let model = weights.model()?;
     let adjustment = args.logit_adjust.offsets(&weights)?;
-    let options = InferOptions { trace_stride: args.trace_stride, adjustment: adjustment.as_deref() };
+    let depth = args.accumulate.options(Some(&weights))?;
+    let options = InferOptions { trace_stride: args.trace_stride, adjustment: adjustment.as_deref(), depth };
     let mut bars = progress::FileBars::new("infer");
     let InferSummary { path, predictions } =
         infer_recording(&args.input, &args.out, &model, &weights.config, &options, &mut |p| bars.show(p))?;

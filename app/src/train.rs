@@ -8,7 +8,7 @@ use anyhow::{Context as _, Result, bail};
 use humanoidpano::model::train::logit_adjustment;
 use humanoidpano::model::weights::Weights;
 use humanoidpano::model::{ModelConfig, SamplerPadding};
-use pipeline::model_io::load_samples;
+use pipeline::model_io::{ACCUMULATE_KEY, DepthOptions, load_samples};
 use pipeline::train::{TrainEvent, TrainOptions, train};
 
 use crate::progress;
@@ -34,7 +34,8 @@ pub struct TrainArgs {
     pub batch: usize,
     #[arg(long, default_value_t = 2e-3)]
     pub lr: f64,
-    /// Seed of the data order and of the augmentation draws.
+    /// Seed of the initial weights, the dropout masks, the data order and the augmentation draws: the same
+    /// command with the same seed writes the same weights.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Continue from a checkpoint written by this command (its config wins; optimizer moments restart).
@@ -52,6 +53,12 @@ pub struct TrainArgs {
     /// 360BEV's zero padding instead of the column wrap.
     #[arg(long)]
     pub zero_padding: bool,
+    /// Apply the attention's value projection to the image features (360BEV builds it but leaves the call
+    /// out, and so does every preset by default).
+    #[arg(long)]
+    pub value_proj: bool,
+    #[command(flatten)]
+    pub accumulate: Accumulate,
     /// Class-balanced loss: weight class L by (median class count / count of L)^POWER over the training
     /// frames' labelled cells, clipped to [1/10, 10]. 0 (the default) is plain cross-entropy, 1 SegNet's
     /// median-frequency balancing.
@@ -69,6 +76,25 @@ pub(crate) fn config_from_arg(arg: &str) -> Result<ModelConfig> {
     let cfg: ModelConfig = serde_json::from_str(&text).with_context(|| format!("config {arg}"))?;
     cfg.validate().map_err(|e| anyhow::anyhow!("config {arg}: {e}"))?;
     Ok(cfg)
+}
+
+/// The `--accumulate SECONDS` of `hpano train`, `infer`, `eval` and `view`.
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct Accumulate {
+    /// Add the scans of the last SECONDS (0 to 10) to each frame's LiDAR depth, moved into the frame with
+    /// the recording's odometry; every scan is de-skewed to its panorama stamp either way. Default: 0 for
+    /// `train`, the window the weights were trained with for the others.
+    #[arg(long = "accumulate", value_name = "SECONDS")]
+    pub seconds: Option<f64>,
+}
+
+impl Accumulate {
+    /// The depth options: the given window, else the one `weights` were trained with, else 0.
+    pub(crate) fn options(self, weights: Option<&Weights>) -> Result<DepthOptions> {
+        let trained =
+            weights.and_then(|w| w.metadata.get(ACCUMULATE_KEY)).and_then(|s| s.parse::<f64>().ok());
+        Ok(DepthOptions::new(self.seconds.or(trained).unwrap_or(0.0))?)
+    }
 }
 
 /// The `--logit-adjust TAU` of `hpano infer` and `hpano eval`.
@@ -115,6 +141,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if args.zero_padding {
             attn.padding = SamplerPadding::Zeros;
         }
+        attn.use_value_proj |= args.value_proj;
         let mut tags = Vec::new();
         if args.no_sda {
             tags.push("nosda");
@@ -135,8 +162,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if !(args.class_balance.is_finite() && (0.0..=2.0).contains(&args.class_balance)) {
         bail!("--class-balance must be in [0, 2], got {}", args.class_balance);
     }
+    let depth = args.accumulate.options(None)?;
     let mut bars = progress::FileBars::new("loading");
-    let samples = load_samples(&args.data, &cfg, args.frame_stride, &mut |p| bars.show(p))?;
+    let samples = load_samples(&args.data, &cfg, args.frame_stride, &depth, &mut |p| bars.show(p))?;
     if samples.is_empty() {
         bail!("no frame with /humanoidpano/bev/gt in {:?}", args.data);
     }
@@ -157,6 +185,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         seed: args.seed,
         aug: args.aug,
         class_balance: args.class_balance,
+        accumulate_s: depth.accumulate_s,
     };
     let mut bar = None;
     train(&cfg, &samples, resume.as_ref(), &options, &mut |event| match event {

@@ -1,5 +1,5 @@
 //! Model speed: the tiny forward pass per frame on CPU (with its stages: backbone, view transform, decoder),
-//! one tiny training step, and the SDA kernel alone on the paper's grid (250 000 queries x 4 heads x 2
+//! the MiT-B0 preset's beside it, one tiny training step, and the SDA kernel alone on the paper's grid (250 000 queries x 4 heads x 2
 //! points) for comparison with `scripts/torch_reference.py bench`.
 //!
 //! On a shared machine wall time mostly measures the other processes; the `model_cpu` group reports the
@@ -20,10 +20,17 @@ use humanoidpano::model::{HumanoidPano, ModelConfig};
 /// A room-like set of observed cells: floor everywhere within 4.5 m, walls on a 4 m square; the tiny
 /// preset's ground queries (floor 1.2 m below the camera) fill the rest of the grid.
 fn room_queries(cfg: &ModelConfig) -> BevQueries {
+    room_queries_every(cfg, 0.025)
+}
+
+/// [`room_queries`] from points `step_m` apart (a step below the cell size observes every cell of the
+/// room, as 360BEV's dense depth does).
+fn room_queries_every(cfg: &ModelConfig, step_m: f32) -> BevQueries {
     let mut pts = Vec::new();
-    for i in 0..400 {
-        for j in 0..400 {
-            let (x, y) = (-5.0 + i as f32 * 0.025, -5.0 + j as f32 * 0.025);
+    let n = (10.0 / step_m).round() as usize;
+    for i in 0..n {
+        for j in 0..n {
+            let (x, y) = (-5.0 + i as f32 * step_m, -5.0 + j as f32 * step_m);
             let r = x.hypot(y);
             if r < 4.5 {
                 pts.push(glam::Vec3::new(x, y, -1.2));
@@ -137,6 +144,49 @@ fn tiny_forward(c: &mut Criterion) {
     group.finish();
 }
 
+/// The paper's MiT-B0 preset (1024 x 512 RGB, 500 x 500 cells of 0.02 m, 128-d queries, two PD layers,
+/// 360BEV's decoder) on a room its dense depth observes nearly everywhere within 4.5 m (about 160 000 query
+/// cells), CPU time of one forward pass and of its stages, beside the tiny preset's in the same run.
+fn mit_b0_forward(c: &mut Criterion) {
+    keep_freed_memory();
+    let dev = Device::Cpu;
+    let mut group = c.benchmark_group("model_cpu");
+    group.sample_size(10);
+    for cfg in [ModelConfig::tiny(), ModelConfig::mit_b0()] {
+        let model =
+            HumanoidPano::new(&cfg, VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev)).unwrap();
+        let queries = room_queries_every(&cfg, cfg.grid.resolution_m * 0.9);
+        let qs = [queries.to_query_set(&dev).unwrap()];
+        let images =
+            Tensor::randn(0f32, 1.0, (1, cfg.input_channels(), cfg.image_height, cfg.image_width), &dev)
+                .unwrap();
+        let features = model.features(&images, false).unwrap();
+        let (_, e, fh, fw) = features.dims4().unwrap();
+        let flat = features.flatten_from(2).unwrap().transpose(1, 2).unwrap().contiguous().unwrap();
+        let (rows, cols) = (cfg.grid.rows, cfg.grid.cols);
+        let bev_query = Tensor::zeros((1, rows * cols, e), DType::F32, &dev).unwrap();
+        let memory = Tensor::randn(0f32, 1.0, (1, rows, cols, e), &dev).unwrap();
+        let name = format!("{}_dense_{}_queries", cfg.name, queries.len());
+        group.bench_function(format!("{name}/forward"), |b| {
+            b.iter_custom(|n| cpu_time_of(n, || drop(model.forward(&images, &qs, false).unwrap())))
+        });
+        group.bench_function(format!("{name}/backbone"), |b| {
+            b.iter_custom(|n| cpu_time_of(n, || drop(model.features(&images, false).unwrap())))
+        });
+        group.bench_function(format!("{name}/view_transform"), |b| {
+            b.iter_custom(|n| {
+                cpu_time_of(n, || {
+                    drop(model.encoder.forward(&bev_query, &flat, &qs, (fh, fw), false).unwrap())
+                })
+            })
+        });
+        group.bench_function(format!("{name}/decoder"), |b| {
+            b.iter_custom(|n| cpu_time_of(n, || drop(model.decoder.forward(&memory, false).unwrap())))
+        });
+    }
+    group.finish();
+}
+
 fn tiny_train_step(c: &mut Criterion) {
     let dev = Device::Cpu;
     let cfg = ModelConfig::tiny();
@@ -173,5 +223,5 @@ fn sda_kernel(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, tiny_forward, tiny_train_step, sda_kernel);
+criterion_group!(benches, tiny_forward, tiny_train_step, sda_kernel, mit_b0_forward);
 criterion_main!(benches);

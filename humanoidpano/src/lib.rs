@@ -25,8 +25,9 @@
 //! - **Augmentation.** Flip first, then yaw (see [`augment`]); yaw is drawn in whole panorama columns by
 //!   default; labels are rotated nearest; mixing keeps the dominant sample's depth and produces a
 //!   [`augment::SoftBevTarget`] with a per-cell observed weight.
-//! - **Metrics.** `exclude_void` drops cells whose ground truth is void and void from the means; a void
-//!   prediction on a non-void cell stays a miss ([`metrics::MetricOptions`]).
+//! - **Metrics.** `exclude_void` is 360BEV's `ignore_index`: the void row and the void column leave the
+//!   matrix (cells of void truth and cells predicted void), and void leaves the means
+//!   ([`metrics::MetricOptions`]).
 //! - **Errors.** One [`Error`] enum; buffers are capped at [`error::MAX_PIXELS`] elements.
 
 pub mod augment;

@@ -11,8 +11,9 @@ use crate::image::check_len;
 /// How the scores are read off the matrix.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MetricOptions {
-    /// `--exclude-void`: cells whose ground truth is void are ignored and void leaves the per-class lists
-    /// (NaN) and the means. A void prediction on a non-void cell still counts as a miss of that cell's class.
+    /// `--exclude-void`, as 360BEV's `ignore_index` (pytorch-semseg's `runningScore` deletes that row and
+    /// column of the matrix): cells whose ground truth is void and cells predicted void are both left out,
+    /// and void leaves the per-class lists (NaN) and the means.
     pub exclude_void: bool,
 }
 
@@ -172,16 +173,14 @@ impl ConfusionMatrix {
     /// Acc, per-class IoU / recall / precision and their NaN-means.
     pub fn metrics(&self, options: MetricOptions) -> Metrics {
         let n = self.num_classes;
-        let skip_row = |g: usize| options.exclude_void && g == VOID as usize;
+        // The void row and column both leave the matrix under `exclude_void`.
+        let skip = |k: usize| options.exclude_void && k == VOID as usize;
         let mut trace = 0u64;
         let mut total = 0u64;
         let mut row_sum = vec![0u64; n];
         let mut col_sum = vec![0u64; n];
-        for g in 0..n {
-            if skip_row(g) {
-                continue;
-            }
-            for p in 0..n {
+        for g in (0..n).filter(|&g| !skip(g)) {
+            for p in (0..n).filter(|&p| !skip(p)) {
                 let c = self.counts[g * n + p];
                 row_sum[g] += c;
                 col_sum[p] += c;
@@ -195,10 +194,7 @@ impl ConfusionMatrix {
         let mut iou = vec![f64::NAN; n];
         let mut recall = vec![f64::NAN; n];
         let mut precision = vec![f64::NAN; n];
-        for k in 0..n {
-            if skip_row(k) {
-                continue;
-            }
+        for k in (0..n).filter(|&k| !skip(k)) {
             let tp = self.counts[k * n + k];
             let fn_ = row_sum[k] - tp;
             let fp = col_sum[k] - tp;
@@ -269,22 +265,27 @@ mod tests {
     }
 
     #[test]
-    fn exclude_void_drops_void_rows_and_void_from_the_means() {
+    fn exclude_void_drops_the_void_row_and_column_as_ignore_index_does() {
         let mut cm = ConfusionMatrix::new(3).unwrap();
-        // gt void predicted 1 (ignored with exclude_void), gt 1 predicted void (a miss of class 1), 2 hits.
-        for (g, p) in [(0, 1), (1, 0), (1, 1), (2, 2)] {
+        // gt void predicted 1 and gt 1 predicted void (both ignored with exclude_void), gt 1 predicted 2,
+        // and hits of 1 and 2.
+        for (g, p) in [(0, 1), (1, 0), (1, 2), (1, 1), (2, 2)] {
             cm.add(g, p).unwrap();
         }
         let with = cm.metrics(MetricOptions::default());
-        assert!(close(with.acc, 0.5));
-        assert!(close(with.iou[0], 0.0) && close(with.iou[1], 1.0 / 3.0) && close(with.iou[2], 1.0));
+        assert!(close(with.acc, 0.4));
+        assert!(close(with.iou[0], 0.0) && close(with.iou[1], 0.25) && close(with.iou[2], 0.5));
+        // pytorch-semseg's np.delete of row 0 and column 0 leaves [[1, 1], [0, 1]].
         let without = cm.metrics(MetricOptions { exclude_void: true });
         assert!(close(without.acc, 2.0 / 3.0));
-        assert!(without.iou[0].is_nan());
+        assert!(without.iou[0].is_nan() && without.recall[0].is_nan() && without.precision[0].is_nan());
         assert!(
             close(without.iou[1], 0.5) && close(without.recall[1], 0.5) && close(without.precision[1], 1.0)
         );
-        assert!(close(without.m_iou, 0.75));
+        assert!(
+            close(without.iou[2], 0.5) && close(without.recall[2], 1.0) && close(without.precision[2], 0.5)
+        );
+        assert!(close(without.m_iou, 0.5));
     }
 
     #[test]

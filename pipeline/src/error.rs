@@ -42,6 +42,8 @@ pub enum Error {
     AtFrame { index: usize, cause: Box<Error> },
     #[error("cancelled after {done} of {total} frames")]
     Cancelled { done: usize, total: usize },
+    #[error("{what}: {value}")]
+    InvalidOption { what: String, value: String },
     #[error("cannot read {format}: {message}")]
     Parse { format: &'static str, message: String },
 }

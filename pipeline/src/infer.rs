@@ -4,6 +4,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use humanoidpano::LidarScan;
 use humanoidpano::model::candle_core::Device;
 use humanoidpano::model::trace::{self, TraceSelection, build_trace};
 use humanoidpano::model::{HumanoidPano, ModelConfig};
@@ -12,7 +13,9 @@ use recording::msgs::{BevMap, Header, SdaQuery, SdaTrace};
 use recording::tf::TfBuffer;
 use recording::writer::{WriterOptions, copy_and_add};
 
-use crate::model_io::{FileProgress, FramePrediction, Gravity, frame_gravity, frame_inputs, predict_frame};
+use crate::model_io::{
+    DepthOptions, FileProgress, FramePrediction, Gravity, frame_gravity, frame_inputs, predict_frame,
+};
 use crate::source::Source;
 use crate::{Error, Result};
 
@@ -23,6 +26,8 @@ pub struct InferOptions<'a> {
     pub trace_stride: usize,
     /// Per-class logit offsets (logit adjustment), if any.
     pub adjustment: Option<&'a [f32]>,
+    /// How the depth is made (de-skew, accumulation).
+    pub depth: DepthOptions,
 }
 
 /// What `infer_recording` wrote.
@@ -57,7 +62,9 @@ pub fn infer_recording(
     for i in 0..total {
         progress(FileProgress { file: 0, done: i + 1, total });
         let frame = source.frame(i)?;
-        outputs.insert(frame.stamp_ns, infer_frame(&frame, &source.tf, model, cfg, options, &device)?);
+        let earlier = source.scans_before(i, options.depth.accumulate_s);
+        outputs
+            .insert(frame.stamp_ns, infer_frame(&frame, &source.tf, &earlier, model, cfg, options, &device)?);
     }
     let pano_topic = source.frames.pano_topic.clone();
     let mut predictions = 0usize;
@@ -89,17 +96,19 @@ pub struct InferredFrame {
     pub sda: SdaTrace,
 }
 
-/// Runs `model` (of config `cfg`) on `frame`, its gravity reference from `tf`: the prediction and the SDA
-/// trace `infer_recording` writes for it (the viewer's live prediction runs this too).
+/// Runs `model` (of config `cfg`) on `frame`, its gravity reference from `tf` and `earlier` scans added to
+/// its depth (`Source::scans_before`): the prediction and the SDA trace `infer_recording` writes for it (the
+/// viewer's live prediction runs this too).
 pub fn infer_frame(
     frame: &Frame,
     tf: &TfBuffer,
+    earlier: &[LidarScan],
     model: &HumanoidPano,
     cfg: &ModelConfig,
     options: &InferOptions<'_>,
     device: &Device,
 ) -> Result<InferredFrame> {
-    let inputs = frame_inputs(frame, cfg)?;
+    let inputs = frame_inputs(frame, tf, earlier, cfg)?;
     let gravity = frame_gravity(frame, tf);
     let prediction = predict_frame(model, cfg, &inputs, &gravity, options.adjustment, device)?;
     let selection = TraceSelection::Stride(options.trace_stride.max(1));

@@ -4,7 +4,6 @@
 
 use std::path::PathBuf;
 
-use humanoidpano::Isometry3;
 use humanoidpano::augment::{AugmentedSample, TrainingSample};
 use humanoidpano::bev::{BevLabels, bev_from_pano};
 use humanoidpano::equirect::Equirect;
@@ -16,10 +15,12 @@ use humanoidpano::model::input::{
 use humanoidpano::model::train::{Example, predict_adjusted};
 use humanoidpano::model::{HumanoidPano, ModelConfig, ModelOutput};
 use humanoidpano::projection::{ProjectionOptions, Projector};
+use humanoidpano::{Isometry3, LidarPoint, LidarScan};
 use recording::frames::Frame;
 use recording::msgs::BevMap;
 use recording::tf::TfBuffer;
 
+use crate::deskew::{DEFAULT_ODOM_FRAME, deskew_with_extrinsic};
 use crate::source::Source;
 use crate::{Error, Result};
 
@@ -49,25 +50,95 @@ pub struct Gravity {
     pub camera_height_m: Option<f32>,
 }
 
+/// How the depth the model sees is made from a recording's scans (`hpano train / infer / eval
+/// --accumulate`). Every scan is de-skewed to the panorama stamp with the recording's odometry.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DepthOptions {
+    /// Scans of the frames of the last this many seconds (before the panorama stamp) moved into the frame
+    /// with the odometry, beside the frame's own scan. 0: the frame's own scan only.
+    pub accumulate_s: f64,
+}
+
+impl DepthOptions {
+    /// The longest accumulation window accepted, seconds.
+    pub const MAX_ACCUMULATE_S: f64 = 10.0;
+
+    /// Checks the window: finite, 0 to [`Self::MAX_ACCUMULATE_S`].
+    pub fn new(accumulate_s: f64) -> Result<Self> {
+        if !(accumulate_s.is_finite() && (0.0..=Self::MAX_ACCUMULATE_S).contains(&accumulate_s)) {
+            return Err(Error::InvalidOption {
+                what: "--accumulate".into(),
+                value: format!("{accumulate_s} s (expected 0 to {} s)", Self::MAX_ACCUMULATE_S),
+            });
+        }
+        Ok(Self { accumulate_s })
+    }
+}
+
+/// Weights metadata key of the accumulation window the model was trained with (seconds).
+pub const ACCUMULATE_KEY: &str = "hpano.accumulate_s";
+
+/// The LiDAR points the model's depth of `frame` is made of, in the LiDAR frame at the panorama stamp: the
+/// frame's own scan de-skewed with the odometry of `tf` (as recorded where `tf` has no odometry), then every
+/// scan of `earlier` moved to the same time. `earlier` scans are skipped without odometry. Empty without a
+/// scan or an extrinsic.
+pub fn frame_points(frame: &Frame, tf: &TfBuffer, earlier: &[LidarScan]) -> Vec<LidarPoint> {
+    let (Some(scan), Some(pano_from_lidar)) = (&frame.scan, &frame.pano_from_lidar) else {
+        return Vec::new();
+    };
+    let (odom, pano_frame, stamp) = (DEFAULT_ODOM_FRAME, frame.pano_frame(), frame.pano_stamp_ns);
+    let mut points = deskew_with_extrinsic(scan, tf, odom, pano_frame, stamp, pano_from_lidar)
+        .unwrap_or_else(|| scan.points.clone());
+    for past in earlier {
+        if let Some(moved) = deskew_with_extrinsic(past, tf, odom, pano_frame, stamp, pano_from_lidar) {
+            points.extend(moved);
+        }
+    }
+    points
+}
+
+/// The frame's LiDAR depth panorama at [`depth_size`] from [`frame_points`] (empty without scan or
+/// extrinsic).
+pub fn frame_depth(
+    frame: &Frame,
+    tf: &TfBuffer,
+    earlier: &[LidarScan],
+    cfg: &ModelConfig,
+) -> Result<DepthImage> {
+    let (dw, dh) = depth_size(cfg);
+    Ok(match &frame.pano_from_lidar {
+        Some(pano_from_lidar) if frame.scan.is_some() => {
+            Projector::new(Equirect::new(dw, dh), *pano_from_lidar, ProjectionOptions::default())?
+                .depth_image(&frame_points(frame, tf, earlier))?
+        }
+        _ => DepthImage::new(dw, dh)?,
+    })
+}
+
 /// Depth panorama size used for P (the network's D input is downsampled from it).
 pub fn depth_size(cfg: &ModelConfig) -> (u32, u32) {
     ((cfg.image_width * 2).min(2048) as u32, (cfg.image_height * 2).min(1024) as u32)
 }
 
-/// The frame's panorama at the model size and its LiDAR depth (empty without scan or extrinsic).
-pub fn frame_inputs(frame: &Frame, cfg: &ModelConfig) -> Result<FrameInputs> {
+/// The frame's panorama at the model size and its LiDAR depth ([`frame_depth`]).
+pub fn frame_inputs(
+    frame: &Frame,
+    tf: &TfBuffer,
+    earlier: &[LidarScan],
+    cfg: &ModelConfig,
+) -> Result<FrameInputs> {
     let rgb = frame.pano.to_rgb8().map_err(|source| Error::DecodePanorama { source })?;
     let rgb = RgbImage::from_raw(rgb.width, rgb.height, rgb.data)?;
     let pano = resize_rgb(&rgb, cfg.image_width, cfg.image_height)?;
-    let (dw, dh) = depth_size(cfg);
-    let depth = match (&frame.scan, &frame.pano_from_lidar) {
-        (Some(scan), Some(pano_from_lidar)) => {
-            Projector::new(Equirect::new(dw, dh), *pano_from_lidar, ProjectionOptions::default())?
-                .depth_image(&scan.points)?
-        }
-        _ => DepthImage::new(dw, dh)?,
-    };
-    Ok(FrameInputs { pano, depth })
+    Ok(FrameInputs { pano, depth: frame_depth(frame, tf, earlier, cfg)? })
+}
+
+/// The grid cells that `depth`'s points fall in once levelled by `gravity` (1: observed): the cells
+/// 360BEV's `depth-observed` protocol scores, and the measured cells of a prediction from the same depth.
+pub fn depth_observed_mask(cfg: &ModelConfig, depth: &DepthImage, gravity: &Gravity) -> Result<Vec<u8>> {
+    let mut points = Vec::new();
+    humanoidpano::projection::depth_to_points_into(depth, &gravity.pano_from_bev.inverse(), &mut points);
+    Ok(BevQueries::from_points(cfg.grid, &points, &gravity.pano_from_bev, None)?.mask())
 }
 
 /// The camera's tilt against the recorded gravity reference (`map`, else `odom`, in the tf tree at the
@@ -115,11 +186,13 @@ pub fn class_counts(samples: &[TrainingSample], n_classes: usize) -> Vec<u64> {
     counts
 }
 
-/// Every frame of `paths` with ground truth, as training samples, every `stride`-th frame.
+/// Every frame of `paths` with ground truth, as training samples, every `stride`-th frame, its depth made
+/// as `depth_options` says.
 pub fn load_samples(
     paths: &[PathBuf],
     cfg: &ModelConfig,
     stride: usize,
+    depth_options: &DepthOptions,
     progress: &mut dyn FnMut(FileProgress),
 ) -> Result<Vec<TrainingSample>> {
     let mut samples = Vec::new();
@@ -132,7 +205,8 @@ pub fn load_samples(
             let frame = source.frame(i)?;
             progress(FileProgress { file, done: k + 1, total });
             let Some(map) = &frame.bev_gt else { continue };
-            let FrameInputs { pano, depth } = frame_inputs(&frame, cfg)?;
+            let earlier = source.scans_before(i, depth_options.accumulate_s);
+            let FrameInputs { pano, depth } = frame_inputs(&frame, &source.tf, &earlier, cfg)?;
             let Gravity { pano_from_bev, camera_height_m } = frame_gravity(&frame, &source.tf);
             samples.push(TrainingSample {
                 pano,

@@ -14,7 +14,7 @@ use rand::{Rng as _, SeedableRng as _};
 use rand_chacha::ChaCha8Rng;
 
 use crate::Result;
-use crate::model_io::{class_counts, training_example};
+use crate::model_io::{ACCUMULATE_KEY, class_counts, training_example};
 
 /// How to train (`hpano train`'s options after its checks).
 #[derive(Clone, Debug, PartialEq)]
@@ -25,12 +25,14 @@ pub struct TrainOptions {
     pub batch: usize,
     /// Learning rate of the first epochs (x0.7 per step, three steps over the run).
     pub lr: f64,
-    /// Seed of the data order and of the augmentation draws.
+    /// Seed of the initial weights, the dropout masks, the data order and the augmentation draws.
     pub seed: u64,
     /// The paper's AUG.
     pub aug: bool,
     /// Power of the class-balanced loss weights (0: plain cross-entropy).
     pub class_balance: f64,
+    /// The accumulation window the samples were made with (recorded in the weights file).
+    pub accumulate_s: f64,
 }
 
 /// What a run reports as it goes.
@@ -71,7 +73,8 @@ pub fn train(
     report: &mut dyn FnMut(TrainEvent<'_>),
 ) -> Result<()> {
     let device = Device::Cpu;
-    let mut trainer = Trainer::new(cfg, TrainerParams { lr: options.lr, ..Default::default() })?;
+    let params = TrainerParams { lr: options.lr, seed: options.seed, ..Default::default() };
+    let mut trainer = Trainer::new(cfg, params)?;
     if options.class_balance > 0.0 {
         let weights =
             balanced_class_weights(&class_counts(samples, cfg.n_classes), options.class_balance, 10.0);
@@ -95,6 +98,8 @@ pub fn train(
         order.shuffle(&mut rng);
     }
     let steps_per_epoch = samples.len().div_ceil(options.batch);
+    // The step count decides the dropout masks: a resumed run continues where the checkpoint stopped.
+    trainer.step = (first_epoch * steps_per_epoch) as u64;
     for epoch in first_epoch..options.epochs {
         // Step decay as 360BEV's scheduler (x0.7 per step), three steps over the run.
         let lr = options.lr * 0.7f64.powi((epoch / options.epochs.div_ceil(3).max(1)) as i32);
@@ -128,6 +133,8 @@ pub fn train(
                 ("hpano.train_frames", samples.len().to_string()),
                 ("hpano.aug", options.aug.to_string()),
                 ("hpano.class_balance", options.class_balance.to_string()),
+                ("hpano.seed", options.seed.to_string()),
+                (ACCUMULATE_KEY, options.accumulate_s.to_string()),
                 (CLASS_WEIGHTS_KEY, weights_note.clone()),
             ],
         )?;

@@ -289,7 +289,7 @@ fn frames(
 }
 
 fn predicted_map(source: &Source, frame: &Frame, m: &ModelRun<'_>, device: &Device) -> Option<BevMap> {
-    let inputs = frame_inputs(frame, m.cfg).ok()?;
+    let inputs = frame_inputs(frame, &source.tf, &[], m.cfg).ok()?;
     let gravity = frame_gravity(frame, &source.tf);
     let prediction = predict_frame(m.model, m.cfg, &inputs, &gravity, m.adjustment, device).ok()?;
     Some(pipeline::infer::prediction_map(frame, m.cfg, &gravity, prediction))

@@ -321,7 +321,11 @@ impl ViewerApp {
         let Some(live) = &mut self.live else { return };
         let bev_pred = recording::frames::Topics::default().bev_pred;
         let recorded = opened.topics.iter().any(|t| t.topic == bev_pred && t.message_count > 0);
-        live.set_recording(opened.tf.clone(), recorded);
+        let context = super::predict::RecordingContext {
+            tf: opened.tf.clone(),
+            scans: Some((opened.recording.clone(), opened.frames.clone())),
+        };
+        live.set_recording(Arc::new(context), recorded);
     }
 
     /// Merges the predictions that came back and asks for the current frame when it has none.
@@ -391,7 +395,15 @@ impl ViewerApp {
                     ui.spinner();
                     ui.label(format!("predicting frame {} with {weights}…", index + 1));
                 } else {
-                    ui.weak(format!("predictions by {weights}, made live"));
+                    let seconds = live.model.accumulate_s();
+                    let depth = if seconds > 0.0 {
+                        format!("the scans of the last {seconds} s")
+                    } else {
+                        "its own scan".to_string()
+                    };
+                    ui.weak(format!(
+                        "predictions by {weights}, made live from each frame's panorama and {depth}"
+                    ));
                 }
             });
         });
@@ -604,9 +616,13 @@ mod tests {
             .unwrap();
         // The committed weights, with the logit adjustment and trace stride the sample walks were inferred with.
         let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sample_logs/tiny.safetensors");
-        let model =
-            super::super::predict::LiveModel::load(&weights, crate::train::LogitAdjust { tau: 0.75 }, 10)
-                .unwrap();
+        let model = super::super::predict::LiveModel::load(
+            &weights,
+            crate::train::LogitAdjust { tau: 0.75 },
+            10,
+            crate::train::Accumulate::default(),
+        )
+        .unwrap();
         let startup = Startup {
             first_frame: FRAME,
             cache_bytes: 64 << 20,
@@ -652,7 +668,9 @@ mod tests {
         let expected = viewer_plugins::FrameScore::from_maps(FRAME, frame.frame.stamp_ns, gt, pred).unwrap();
         assert_eq!(session.info.scores[FRAME], Some(expected));
         assert!(session.cache.contains(FRAME));
-        h.get_by_label("predictions by tiny.safetensors, made live");
+        h.get_by_label(
+            "predictions by tiny.safetensors, made live from each frame's panorama and its own scan",
+        );
 
         // The SDA samples of a traced cell ahead-right of the robot, in the panorama and the sphere.
         let layer = viewer_plugins::sda::layer_to_show(trace, None).unwrap();

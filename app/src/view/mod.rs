@@ -24,7 +24,7 @@ mod desktop {
 
     use super::app;
     use super::predict::LiveModel;
-    use crate::train::LogitAdjust;
+    use crate::train::{Accumulate, LogitAdjust};
 
     /// The sample walk opened when no file is given.
     pub const SAMPLE_WALK: &str = "sample_logs/walk_clean.mcap";
@@ -79,6 +79,9 @@ mod desktop {
         pub trace_stride: usize,
         #[command(flatten)]
         pub logit_adjust: LogitAdjust,
+        /// With --weights.
+        #[command(flatten)]
+        pub accumulate: Accumulate,
     }
 
     /// The window's renderer (`--renderer`).
@@ -148,7 +151,9 @@ mod desktop {
         let (size, persist_window) = window_size(args.size.as_deref(), args.fresh)?;
         // A bad weights file is refused here, before the window opens.
         let live_model = match &args.weights {
-            Some(path) => Some(Arc::new(LiveModel::load(path, args.logit_adjust, args.trace_stride)?)),
+            Some(path) => {
+                Some(Arc::new(LiveModel::load(path, args.logit_adjust, args.trace_stride, args.accumulate)?))
+            }
             None => None,
         };
         let bench = bench_plan(&args)?;

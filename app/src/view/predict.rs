@@ -13,11 +13,23 @@ use humanoidpano::model::weights::Weights;
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 use pipeline::infer::{InferOptions, InferredFrame, infer_frame};
 use pipeline::jobs::{JobError, JobStatus};
+use pipeline::model_io::DepthOptions;
+use pipeline::source::scans_before;
+use recording::file::Recording;
+use recording::frames::FrameIndex;
 use recording::msgs::{BevMap, SdaTrace};
 use recording::tf::TfBuffer;
 use viewer_plugins::{FrameScore, ViewFrame};
 
-use crate::train::LogitAdjust;
+use crate::train::{Accumulate, LogitAdjust};
+
+/// The open recording as the model reads it: its transforms, and (for `--accumulate`) the file and frame
+/// index the earlier scans come from.
+#[derive(Debug)]
+pub struct RecordingContext {
+    pub tf: Arc<TfBuffer>,
+    pub scans: Option<(Arc<Recording>, Arc<FrameIndex>)>,
+}
 
 /// The model `hpano view --weights` predicts with, loaded before the window opens.
 pub struct LiveModel {
@@ -29,6 +41,8 @@ pub struct LiveModel {
     adjustment: Option<Vec<f32>>,
     /// `--trace-stride`: the traced query cells' row and column spacing.
     trace_stride: usize,
+    /// `--accumulate`: how the depth is made.
+    depth: DepthOptions,
 }
 
 impl std::fmt::Debug for LiveModel {
@@ -42,22 +56,57 @@ impl std::fmt::Debug for LiveModel {
 }
 
 impl LiveModel {
-    /// Loads `weights` as `hpano infer` does (the model config is the file's; `logit_adjust` and
-    /// `trace_stride` mean what they mean there).
-    pub fn load(weights: &Path, logit_adjust: LogitAdjust, trace_stride: usize) -> anyhow::Result<Self> {
+    /// Loads `weights` as `hpano infer` does (the model config is the file's; `logit_adjust`,
+    /// `trace_stride` and `accumulate` mean what they mean there).
+    pub fn load(
+        weights: &Path,
+        logit_adjust: LogitAdjust,
+        trace_stride: usize,
+        accumulate: Accumulate,
+    ) -> anyhow::Result<Self> {
         anyhow::ensure!(trace_stride > 0, "--trace-stride must be at least 1");
         let loaded = Weights::load(weights).with_context(|| format!("loading {}", weights.display()))?;
         let model = loaded.model().with_context(|| format!("building the model of {}", weights.display()))?;
         let adjustment = logit_adjust.offsets(&loaded)?;
-        Ok(Self { weights_path: weights.to_owned(), model, config: loaded.config, adjustment, trace_stride })
+        let depth = accumulate.options(Some(&loaded))?;
+        Ok(Self {
+            weights_path: weights.to_owned(),
+            model,
+            config: loaded.config,
+            adjustment,
+            trace_stride,
+            depth,
+        })
     }
 
-    /// `frame` with the model's prediction and SDA trace in place of the recorded ones.
-    pub fn predict(&self, frame: &ViewFrame, tf: &TfBuffer) -> pipeline::Result<ViewFrame> {
-        let options =
-            InferOptions { trace_stride: self.trace_stride, adjustment: self.adjustment.as_deref() };
-        let InferredFrame { bev_pred, sda } =
-            infer_frame(&frame.frame, tf, &self.model, &self.config, &options, &Device::Cpu)?;
+    /// The accumulation window the model's depth is made with, seconds.
+    pub fn accumulate_s(&self) -> f64 {
+        self.depth.accumulate_s
+    }
+
+    /// `frame` with the model's prediction and SDA trace in place of the recorded ones; the earlier scans
+    /// of `--accumulate` come from `context`'s recording.
+    pub fn predict(&self, frame: &ViewFrame, context: &RecordingContext) -> pipeline::Result<ViewFrame> {
+        let options = InferOptions {
+            trace_stride: self.trace_stride,
+            adjustment: self.adjustment.as_deref(),
+            depth: self.depth,
+        };
+        let earlier = match &context.scans {
+            Some((recording, frames)) => {
+                scans_before(recording, frames, frame.frame.index, self.depth.accumulate_s)
+            }
+            None => Vec::new(),
+        };
+        let InferredFrame { bev_pred, sda } = infer_frame(
+            &frame.frame,
+            &context.tf,
+            &earlier,
+            &self.model,
+            &self.config,
+            &options,
+            &Device::Cpu,
+        )?;
         Ok(with_prediction(frame, bev_pred, sda))
     }
 }
@@ -86,7 +135,7 @@ struct Request {
     generation: u64,
     index: usize,
     frame: Arc<ViewFrame>,
-    tf: Arc<TfBuffer>,
+    context: Arc<RecordingContext>,
 }
 
 #[derive(Default)]
@@ -111,9 +160,9 @@ pub struct Predictor {
     replies: Receiver<(u64, Prediction)>,
     /// The thread's outcome (set when it could not start or panicked).
     status: Arc<JobStatus<()>>,
-    /// The open recording (bumped by [`Self::set_recording`]) and its transforms.
+    /// The open recording (bumped by [`Self::set_recording`]) and what the model reads of it.
     generation: u64,
-    tf: Option<Arc<TfBuffer>>,
+    context: Option<Arc<RecordingContext>>,
 }
 
 impl std::fmt::Debug for Predictor {
@@ -131,7 +180,7 @@ impl Predictor {
 
     /// [`Self::start`] with `predict` in place of a model.
     fn start_with(
-        predict: impl Fn(&ViewFrame, &TfBuffer) -> pipeline::Result<ViewFrame> + Send + 'static,
+        predict: impl Fn(&ViewFrame, &RecordingContext) -> pipeline::Result<ViewFrame> + Send + 'static,
         wake: impl Fn() + Send + 'static,
     ) -> Self {
         let shared: Shared = Arc::default();
@@ -142,27 +191,27 @@ impl Predictor {
             run(&predict, &worker, &replies_tx, &wake);
             Ok(())
         });
-        Self { shared, replies, status, generation: 0, tf: None }
+        Self { shared, replies, status, generation: 0, context: None }
     }
 
-    /// Predicts the frames of a newly opened recording (with its transforms) from now on; requests and
-    /// predictions of the previous one are dropped.
-    pub fn set_recording(&mut self, tf: Arc<TfBuffer>) {
+    /// Predicts the frames of a newly opened recording from now on; requests and predictions of the
+    /// previous one are dropped.
+    pub fn set_recording(&mut self, context: Arc<RecordingContext>) {
         self.generation += 1;
-        self.tf = Some(tf);
+        self.context = Some(context);
         lock(&self.shared).pending = None;
     }
 
     /// Asks for frame `index` (replacing any request not started yet; none when `index` is being predicted
     /// already); nothing before a recording is set.
     pub fn request(&self, index: usize, frame: Arc<ViewFrame>) {
-        let Some(tf) = self.tf.clone() else { return };
+        let Some(context) = self.context.clone() else { return };
         let mut queue = lock(&self.shared);
         if queue.running == Some((self.generation, index)) {
             queue.pending = None;
             return;
         }
-        queue.pending = Some(Request { generation: self.generation, index, frame, tf });
+        queue.pending = Some(Request { generation: self.generation, index, frame, context });
         self.shared.1.notify_all();
     }
 
@@ -198,7 +247,7 @@ impl Drop for Predictor {
 
 /// The thread: predicts the pending frame, posts it, waits for the next, until the predictor goes.
 fn run(
-    predict: &dyn Fn(&ViewFrame, &TfBuffer) -> pipeline::Result<ViewFrame>,
+    predict: &dyn Fn(&ViewFrame, &RecordingContext) -> pipeline::Result<ViewFrame>,
     shared: &Shared,
     replies: &Sender<(u64, Prediction)>,
     wake: &dyn Fn(),
@@ -217,8 +266,8 @@ fn run(
                 queue = shared.1.wait(queue).unwrap_or_else(|poisoned| poisoned.into_inner());
             }
         };
-        let Request { generation, index, frame, tf } = request;
-        let frame = predict(&frame, &tf).map(Arc::new);
+        let Request { generation, index, frame, context } = request;
+        let frame = predict(&frame, &context).map(Arc::new);
         let sent = replies.send((generation, Prediction { index, frame }));
         lock(shared).running = None;
         if sent.is_err() {
@@ -259,9 +308,10 @@ impl LivePrediction {
         Self { model, predictor, recorded: false, made: HashMap::new(), failed: HashMap::new(), asked: None }
     }
 
-    /// A new recording: its transforms, and whether it carries predictions (then none are made).
-    pub fn set_recording(&mut self, tf: Arc<TfBuffer>, recorded: bool) {
-        self.predictor.set_recording(tf);
+    /// A new recording: what the model reads of it, and whether it carries predictions (then none are
+    /// made).
+    pub fn set_recording(&mut self, context: Arc<RecordingContext>, recorded: bool) {
+        self.predictor.set_recording(context);
         self.recorded = recorded;
         self.made.clear();
         self.failed.clear();
@@ -329,6 +379,10 @@ mod tests {
         Arc::new(ViewFrame::decode(frame, 8192))
     }
 
+    fn no_recording() -> Arc<RecordingContext> {
+        Arc::new(RecordingContext { tf: Arc::new(TfBuffer::new()), scans: None })
+    }
+
     /// A predictor whose model reports each frame it starts on and finishes it on a go.
     struct Gated {
         predictor: Predictor,
@@ -341,7 +395,7 @@ mod tests {
         let (go, go_rx) = mpsc::channel::<()>();
         let go_rx = Mutex::new(go_rx);
         let predictor = Predictor::start_with(
-            move |frame, _tf| {
+            move |frame, _context| {
                 let _ = started_tx.send(frame.frame.index);
                 let _ = go_rx.lock().map(|rx| rx.recv());
                 Ok(frame.clone())
@@ -372,7 +426,7 @@ mod tests {
         // Nothing is predicted before a recording is open.
         g.predictor.request(0, frame(0));
         assert_eq!(g.predictor.busy(), None);
-        g.predictor.set_recording(Arc::new(TfBuffer::new()));
+        g.predictor.set_recording(no_recording());
         g.predictor.request(1, frame(1));
         assert_eq!(wait_started(&g), 1);
         // Scrubbing on while frame 1 runs: 2 is replaced by 3 before it starts; 1 again is running already.
@@ -395,12 +449,12 @@ mod tests {
     #[test]
     fn a_new_recording_drops_the_predictions_of_the_old_one() {
         let mut g = gated();
-        g.predictor.set_recording(Arc::new(TfBuffer::new()));
+        g.predictor.set_recording(no_recording());
         g.predictor.request(1, frame(1));
         assert_eq!(wait_started(&g), 1);
         g.predictor.request(2, frame(2));
         // Another recording opens while the old one's frame 1 runs (and its 2 waits).
-        g.predictor.set_recording(Arc::new(TfBuffer::new()));
+        g.predictor.set_recording(no_recording());
         assert_eq!(g.predictor.busy(), None, "nothing of the new recording is asked for yet");
         g.predictor.request(5, frame(5));
         g.go.send(()).unwrap();
@@ -417,14 +471,18 @@ mod tests {
         let path = dir.path().join("notes.safetensors");
         std::fs::write(&path, b"not a weights file").unwrap();
         let no_adjust = LogitAdjust { tau: 0.0 };
-        let err = format!("{:#}", LiveModel::load(&path, no_adjust, 10).unwrap_err());
+        let none = Accumulate::default();
+        let err = format!("{:#}", LiveModel::load(&path, no_adjust, 10, none).unwrap_err());
         assert!(err.starts_with(&format!("loading {}", path.display())), "{err}");
         let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../sample_logs/tiny.safetensors");
-        let err = LiveModel::load(&tiny, no_adjust, 0).unwrap_err().to_string();
+        let err = LiveModel::load(&tiny, no_adjust, 0, none).unwrap_err().to_string();
         assert!(err.contains("--trace-stride"), "{err}");
-        let err = LiveModel::load(&tiny, LogitAdjust { tau: 3.0 }, 10).unwrap_err().to_string();
+        let err = LiveModel::load(&tiny, LogitAdjust { tau: 3.0 }, 10, none).unwrap_err().to_string();
         assert!(err.contains("--logit-adjust"), "{err}");
-        let model = LiveModel::load(&tiny, no_adjust, 10).unwrap();
+        let err = LiveModel::load(&tiny, no_adjust, 10, Accumulate { seconds: Some(11.0) }).unwrap_err();
+        assert!(err.to_string().contains("--accumulate"), "{err}");
+        let model = LiveModel::load(&tiny, no_adjust, 10, Accumulate { seconds: Some(0.5) }).unwrap();
         assert_eq!(model.weights_path, tiny);
+        assert_eq!(model.accumulate_s(), 0.5);
     }
 }

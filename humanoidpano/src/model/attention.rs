@@ -8,6 +8,7 @@ use candle_nn::{Init, Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 use super::sampler::{SamplerPadding, sda_sample};
+use super::seeded::DropoutRng;
 
 /// Configuration of one PD attention block; field names follow 360BEV's `MSDeformableAttention3D` dict.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -28,7 +29,8 @@ pub struct AttentionConfig {
     /// The paper's exact Eq. 5 ceil indexing (biased by up to one feature pixel) instead of continuous
     /// locations; only for checkpoints trained with it (no gradient reaches the SGC offsets through it).
     pub paper_index: bool,
-    /// Apply `value_proj` to the feature map (360BEV builds it but comments the call out).
+    /// Apply `value_proj` to the feature map. 360BEV builds it but comments the call out, so every preset
+    /// leaves it off (`hpano train --value-proj` turns it on); weights saved with it on keep it on.
     pub use_value_proj: bool,
     pub dropout: f64,
 }
@@ -44,7 +46,7 @@ impl Default for AttentionConfig {
             sda: true,
             sgc: true,
             paper_index: false,
-            use_value_proj: true,
+            use_value_proj: false,
             dropout: 0.1,
         }
     }
@@ -270,6 +272,8 @@ pub struct SpatialCrossAttention {
     pub deformable_attention: MsDeformableAttention3d,
     pub output_proj: Linear,
     pub sgc: Option<Sgc>,
+    /// Where the dropout masks come from (the encoder's, shared by all its layers).
+    pub dropout_rng: DropoutRng,
     cfg: AttentionConfig,
 }
 
@@ -289,7 +293,13 @@ impl SpatialCrossAttention {
         let e = cfg.embed_dims;
         let output_proj = linear_init(e, e, vb.pp("output_proj"), xavier_uniform(e, e), Init::Const(0.0))?;
         let sgc = if cfg.sgc { Some(Sgc::new(e, vb.pp("sgc"))?) } else { None };
-        Ok(Self { deformable_attention, output_proj, sgc, cfg: cfg.clone() })
+        Ok(Self {
+            deformable_attention,
+            output_proj,
+            sgc,
+            dropout_rng: DropoutRng::default(),
+            cfg: cfg.clone(),
+        })
     }
 
     pub fn config(&self) -> &AttentionConfig {
@@ -329,7 +339,7 @@ impl SpatialCrossAttention {
             Tensor::zeros((n_cells, e), DType::F32, query.device())?.index_add(cells, &sda.sampled, 0)?;
         let mut out = self.output_proj.forward(&slots)?;
         if train && self.cfg.dropout > 0.0 {
-            out = candle_nn::ops::dropout(&out, self.cfg.dropout as f32)?;
+            out = self.dropout_rng.dropout(&out, self.cfg.dropout as f32)?;
         }
         let out = out.add(query)?;
         Ok((out, AttentionIntermediates { spherical_offsets, reference, sda }))

@@ -7,6 +7,7 @@ pub mod conv;
 pub mod decoder;
 pub mod input;
 pub mod sampler;
+pub mod seeded;
 pub mod trace;
 pub mod train;
 pub mod view_transform;

@@ -2,8 +2,9 @@
 //! model's parameters (batch-norm statistics excluded). No data loading, no augmentation, no files.
 
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer as _, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{AdamW, Optimizer as _, ParamsAdamW, VarMap};
 
+use super::seeded::seeded_var_builder;
 use super::view_transform::QuerySet;
 use super::{HumanoidPano, ModelConfig};
 
@@ -116,17 +117,19 @@ pub fn batch_loss(
     }
 }
 
-/// AdamW hyper-parameters (360BEV: lr 6e-5, weight decay 0.01, eps 1e-8; the tiny model uses a larger lr).
+/// AdamW hyper-parameters (360BEV: lr 6e-5, weight decay 0.01, eps 1e-8; the tiny model uses a larger lr)
+/// and the seed of the initial weights and of the dropout masks.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrainerParams {
     pub lr: f64,
     pub weight_decay: f64,
     pub eps: f64,
+    pub seed: u64,
 }
 
 impl Default for TrainerParams {
     fn default() -> Self {
-        Self { lr: 2e-3, weight_decay: 0.01, eps: 1e-8 }
+        Self { lr: 2e-3, weight_decay: 0.01, eps: 1e-8, seed: 0 }
     }
 }
 
@@ -138,6 +141,7 @@ pub struct Trainer {
     pub step: u64,
     /// Per-class loss weights (None: plain cross-entropy).
     pub class_weights: Option<Vec<f32>>,
+    seed: u64,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -147,12 +151,12 @@ impl std::fmt::Debug for Trainer {
 }
 
 impl Trainer {
-    /// A freshly initialised model. candle's CPU generator cannot be seeded, so initial weights differ
-    /// between runs (the data order and augmentation of `hpano train` are seeded).
+    /// A freshly initialised model, its initial weights drawn from `params.seed` by our own generator
+    /// (candle's CPU generator cannot be seeded): the same seed and config give the same weights.
     pub fn new(cfg: &ModelConfig, params: TrainerParams) -> candle_core::Result<Self> {
         let device = Device::Cpu;
         let varmap = VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let vb = seeded_var_builder(&varmap, params.seed, DType::F32, &device);
         let model = HumanoidPano::new(cfg, vb)?;
         let optimizer = AdamW::new(
             trainable_vars(&varmap),
@@ -163,15 +167,18 @@ impl Trainer {
                 ..Default::default()
             },
         )?;
-        Ok(Self { varmap, model, optimizer, step: 0, class_weights: None })
+        Ok(Self { varmap, model, optimizer, step: 0, class_weights: None, seed: params.seed })
     }
 
     pub fn set_learning_rate(&mut self, lr: f64) {
         self.optimizer.set_learning_rate(lr);
     }
 
-    /// One AdamW step on `examples`; returns the loss before the step.
+    /// One AdamW step on `examples`; returns the loss before the step. The step's dropout masks are drawn
+    /// from the seed and the step number, so a run resumed at step N draws what the whole run drew there.
     pub fn train_step(&mut self, examples: &[Example]) -> candle_core::Result<f32> {
+        let step_seed = self.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ self.step;
+        self.model.encoder.dropout_rng.reseed(step_seed);
         let loss = batch_loss(&self.model, examples, true, self.class_weights.as_deref())?;
         self.optimizer.backward_step(&loss)?;
         self.step += 1;

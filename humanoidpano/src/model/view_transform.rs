@@ -6,6 +6,7 @@ use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 use super::attention::{AttentionConfig, AttentionIntermediates, SpatialCrossAttention, linear_init};
+use super::seeded::DropoutRng;
 
 /// The `360Attention_cfg` of 360BEV: number of layers and the FFN width around the attention config.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,6 +35,8 @@ pub struct Ffn {
     pub fc1: Linear,
     pub fc2: Linear,
     dropout: f64,
+    /// Where the dropout masks come from (the encoder's, shared by all its layers).
+    pub dropout_rng: DropoutRng,
 }
 
 impl Ffn {
@@ -54,18 +57,18 @@ impl Ffn {
             Init::Uniform { lo: -b2, up: b2 },
             Init::Uniform { lo: -b2, up: b2 },
         )?;
-        Ok(Self { fc1, fc2, dropout })
+        Ok(Self { fc1, fc2, dropout, dropout_rng: DropoutRng::default() })
     }
 
     /// `[.., E] -> [.., E]`, `x + fc2(relu(fc1(x)))`.
     pub fn forward(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut h = self.fc1.forward(x)?.relu()?;
         if train && self.dropout > 0.0 {
-            h = candle_nn::ops::dropout(&h, self.dropout as f32)?;
+            h = self.dropout_rng.dropout(&h, self.dropout as f32)?;
         }
         let mut y = self.fc2.forward(&h)?;
         if train && self.dropout > 0.0 {
-            y = candle_nn::ops::dropout(&y, self.dropout as f32)?;
+            y = self.dropout_rng.dropout(&y, self.dropout as f32)?;
         }
         x.add(&y)
     }
@@ -140,14 +143,22 @@ impl BevFormerLayer {
 #[derive(Clone, Debug)]
 pub struct BevFormerEncoder {
     pub layers: Vec<BevFormerLayer>,
+    /// The dropout masks of every layer's attention and FFN come from this one generator.
+    pub dropout_rng: DropoutRng,
 }
 
 impl BevFormerEncoder {
     pub fn new(cfg: &ViewTransformConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let dropout_rng = DropoutRng::default();
         let layers = (0..cfg.num_layers)
-            .map(|i| BevFormerLayer::new(cfg, vb.pp("layers").pp(i)))
-            .collect::<Result<_, _>>()?;
-        Ok(Self { layers })
+            .map(|i| {
+                let mut layer = BevFormerLayer::new(cfg, vb.pp("layers").pp(i))?;
+                layer.ffn.dropout_rng = dropout_rng.clone();
+                layer.attention.dropout_rng = dropout_rng.clone();
+                Ok(layer)
+            })
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Self { layers, dropout_rng })
     }
 
     /// `bev_query [B, R*C, E]`, `feature [B, HW, E]` -> `[B, R*C, E]` and per layer, per frame intermediates.
