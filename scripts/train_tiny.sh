@@ -7,11 +7,14 @@
 #   2. `hpano train` of the four rows of the paper's Table 4 (base = no SDA, no SGC; +SDA; +SGC; +AUG);
 #   3. `hpano eval` of each on the held-out scenes, the majority baseline, and pitch/roll noise (Table 3),
 #      at the logit adjustment TAU (default 0.5, chosen with `tune ROW` on the validation scenes).
-# Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder.
-# Usage: scripts/train_tiny.sh [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|all]
+# Every row uses the class-balanced loss (--class-balance 0.5) and the tiny preset's dilated decoder; every
+# scan is de-skewed to its panorama stamp, and ACC=SECONDS (default 0.5) accumulates the scans of that window.
+# Usage: scripts/train_tiny.sh [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|seeds ROW|all]
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row, TAU the logit
-#   adjustment of eval and noise. SCENES=180 trains on 90 more scenes (seeds 148..237) and names the weights
-#   tiny_ROW_s180 (the committed model, sample_logs/README.md).
+#   adjustment of eval and noise, SEED (default 1) the seed of train (initial weights, dropout, data order,
+#   augmentation). `seeds ROW` trains and evaluates ROW with seeds 1, 2 and 3 (SEEDS="..." for others) and
+#   prints the mean +- sd of each metric, with and without noise. SCENES=180 trains on 90 more scenes (seeds
+#   148..237) and names the weights tiny_ROW_s180 (the committed model, sample_logs/README.md).
 # Runs at nice 19; a row of 6 epochs took 9.5 to 10 min on 2 idle cores (docs/model.md; SCENES=180 about 2.4 min an epoch). Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,6 +36,9 @@ heldout_seeds=($(seq 100 131))
 val_seeds=($(seq 132 147))
 epochs="${EPOCHS:-6}"
 tau="${TAU:-0.5}"
+acc="${ACC:-0.5}"
+seed="${SEED:-1}"
+acc_tag="_a${acc/./}"
 train_stride=10
 heldout_stride=5
 
@@ -65,11 +71,18 @@ row_flags() {
   esac
 }
 
+# The weights of ROW (and SEED, when it is not 1).
+weights() {
+  local seed_tag=""
+  [ "$seed" = 1 ] || seed_tag="_seed$seed"
+  echo "$work/tiny_$1$tag$acc_tag$seed_tag.safetensors"
+}
+
 train() {
   local row=$1
   # shellcheck disable=SC2046
-  run train --config tiny --data $(train_files) --out "$work/tiny_$row$tag.safetensors" --epochs "$epochs" \
-    --frame-stride "$train_stride" --seed 1 --class-balance 0.5 $(row_flags "$row")
+  run train --config tiny --data $(train_files) --out "$(weights "$row")" --epochs "$epochs" \
+    --frame-stride "$train_stride" --seed "$seed" --class-balance 0.5 --accumulate "$acc" $(row_flags "$row")
 }
 
 # The validation scenes at several logit adjustments (Acc against mIoU); the held-out scenes stay unseen.
@@ -80,7 +93,7 @@ tune() {
   for t in 0 0.25 0.5 0.75 1; do
     echo "--logit-adjust $t"
     # shellcheck disable=SC2046
-    run eval $(val_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
+    run eval $(val_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
       --logit-adjust "$t" | sed -n 4p
   done
 }
@@ -88,25 +101,55 @@ tune() {
 evaluate() {
   local row=$1
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
-    --logit-adjust "$tau" --json >"$work/eval_$row$tag.json"
+  run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
+    --logit-adjust "$tau" --json >"$work/eval_$row$tag$acc_tag.json"
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
+  run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
     --logit-adjust "$tau"
 }
 
 baseline() {
   # shellcheck disable=SC2046
-  run eval $(heldout_files) --baseline --frame-stride "$heldout_stride"
+  run eval $(heldout_files) --baseline --frame-stride "$heldout_stride" --accumulate "$acc"
 }
 
 noise() {
   local row=$1
   for n in 5,0 0,5 5,5; do
     # shellcheck disable=SC2046
-    run eval $(heldout_files) --weights "$work/tiny_$row$tag.safetensors" --frame-stride "$heldout_stride" \
+    run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
       --logit-adjust "$tau" --noise "$n"
   done
+}
+
+# ROW trained with each seed of SEEDS, scored on the held-out scenes without and with each noise; the
+# mean +- sd (sample sd, n - 1) of Acc, mRecall, mPrecision and mIoU under both protocols.
+seeds() {
+  local row=$1 s n
+  for s in ${SEEDS:-1 2 3}; do
+    seed=$s
+    [ -e "$(weights "$row")" ] || train "$row"
+    for n in none 5,0 0,5 5,5; do
+      local noise_flag=()
+      [ "$n" = none ] || noise_flag=(--noise "$n")
+      # shellcheck disable=SC2046
+      run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
+        --logit-adjust "$tau" --json "${noise_flag[@]}" >"$work/seeds_${row}$tag${acc_tag}_${s}_${n/,/_}.json"
+    done
+  done
+  python3 - "$work" "$row$tag$acc_tag" ${SEEDS:-1 2 3} <<'PY'
+import json, statistics, sys
+work, name, seeds = sys.argv[1], sys.argv[2], sys.argv[3:]
+for noise in ["none", "5_0", "0_5", "5_5"]:
+    for protocol in ["camera-visible", "depth-observed"]:
+        runs = [json.load(open(f"{work}/seeds_{name}_{s}_{noise}.json"))[protocol] for s in seeds]
+        cells = []
+        for key in ["acc", "m_recall", "m_precision", "m_iou"]:
+            values = [100 * r[key] for r in runs]
+            sd = statistics.stdev(values) if len(values) > 1 else float("nan")
+            cells.append(f"{statistics.mean(values):.2f} +- {sd:.2f}")
+        print(f"| {name} | noise {noise} | {protocol} | " + " | ".join(cells) + f" | {len(runs)} seeds |")
+PY
 }
 
 case "${1:-all}" in
@@ -116,6 +159,7 @@ case "${1:-all}" in
   eval) evaluate "$2" ;;
   baseline) baseline ;;
   noise) noise "$2" ;;
+  seeds) data; seeds "$2" ;;
   all)
     data
     for row in aug base sda sgc; do train "$row"; done
@@ -124,5 +168,5 @@ case "${1:-all}" in
     noise sgc
     noise aug
     ;;
-  *) echo "usage: $0 [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|all]" >&2; exit 2 ;;
+  *) echo "usage: $0 [data|train ROW|tune ROW|eval ROW|baseline|noise ROW|seeds ROW|all]" >&2; exit 2 ;;
 esac
