@@ -63,11 +63,12 @@ struct Measured {
     walked_m: f64,
 }
 
-/// Records a 0.6 s walk of `seed` at exactly 1 m/s with range noise off and measures every scan.
-fn measure_walk(seed: u64) -> Result<Measured> {
+/// A walk of `seed` lasting `duration_s` at exactly 1 m/s with range noise off, recorded with 64-pixel
+/// panoramas into a temporary directory (kept alive by the returned guard).
+fn record_walk(seed: u64, duration_s: f64) -> Result<(World, tempfile::TempDir, std::path::PathBuf)> {
     let config = SynthConfig {
         seed,
-        duration_s: 0.6,
+        duration_s,
         lidar: Mid360 { range_noise_m: 0.0, ..Mid360::default() },
         ..SynthConfig::default()
     };
@@ -76,6 +77,12 @@ fn measure_walk(seed: u64) -> Result<Measured> {
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("walk.mcap");
     record(&world, &path, &RecordOptions { pano_width: 64, ..RecordOptions::default() }, &mut |_| {})?;
+    Ok((world, dir, path))
+}
+
+/// Records a 0.6 s walk of `seed` at exactly 1 m/s with range noise off and measures every scan.
+fn measure_walk(seed: u64) -> Result<Measured> {
+    let (world, _dir, path) = record_walk(seed, 0.6)?;
 
     let rec = Recording::open(&path)?;
     let topics = Topics::default();
@@ -167,17 +174,7 @@ fn accumulated_model_depth_lands_on_surfaces_and_observes_more_cells() -> Result
     use pipeline::model_io::{DepthOptions, depth_observed_mask, frame_depth, frame_gravity, frame_points};
     use pipeline::source::Source;
 
-    let config = SynthConfig {
-        seed: 3,
-        duration_s: 1.2,
-        lidar: Mid360 { range_noise_m: 0.0, ..Mid360::default() },
-        ..SynthConfig::default()
-    };
-    let mut world = World::new(config)?;
-    world.walk.speed_mps = 1.0;
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("walk.mcap");
-    record(&world, &path, &RecordOptions { pano_width: 64, ..RecordOptions::default() }, &mut |_| {})?;
+    let (world, _dir, path) = record_walk(3, 1.2)?;
     let source = Source::open(&path)?;
     let boxes: Vec<Aabb> = world.scene.boxes.iter().map(|b| b.aabb).collect();
     let cfg = ModelConfig::tiny();

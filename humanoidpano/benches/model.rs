@@ -77,12 +77,19 @@ fn keep_freed_memory() {
     }
 }
 
-fn tiny_forward(c: &mut Criterion) {
+/// What the forward pass and its stages take: the query set, a random image, the flattened features, zero
+/// BEV queries and a random BEV memory.
+struct Inputs {
+    qs: [humanoidpano::model::QuerySet; 1],
+    images: Tensor,
+    flat: Tensor,
+    feature_hw: (usize, usize),
+    bev_query: Tensor,
+    memory: Tensor,
+}
+
+fn inputs(cfg: &ModelConfig, model: &HumanoidPano, queries: &BevQueries) -> Inputs {
     let dev = Device::Cpu;
-    let cfg = ModelConfig::tiny();
-    let varmap = VarMap::new();
-    let model = HumanoidPano::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
-    let queries = room_queries(&cfg);
     let qs = [queries.to_query_set(&dev).unwrap()];
     let images =
         Tensor::randn(0f32, 1.0, (1, cfg.input_channels(), cfg.image_height, cfg.image_width), &dev).unwrap();
@@ -92,6 +99,16 @@ fn tiny_forward(c: &mut Criterion) {
     let (rows, cols) = (cfg.grid.rows, cfg.grid.cols);
     let bev_query = Tensor::zeros((1, rows * cols, e), DType::F32, &dev).unwrap();
     let memory = Tensor::randn(0f32, 1.0, (1, rows, cols, e), &dev).unwrap();
+    Inputs { qs, images, flat, feature_hw: (fh, fw), bev_query, memory }
+}
+
+fn tiny_forward(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    let cfg = ModelConfig::tiny();
+    let varmap = VarMap::new();
+    let model = HumanoidPano::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
+    let queries = room_queries(&cfg);
+    let Inputs { qs, images, flat, feature_hw: (fh, fw), bev_query, memory } = inputs(&cfg, &model, &queries);
     // The peer of the allocator setting `hpano` makes at start: the same pass under glibc's defaults,
     // measured before the setting (it cannot be undone within the process).
     let mut group = c.benchmark_group("model_cpu");
@@ -156,16 +173,8 @@ fn mit_b0_forward(c: &mut Criterion) {
         let model =
             HumanoidPano::new(&cfg, VarBuilder::from_varmap(&VarMap::new(), DType::F32, &dev)).unwrap();
         let queries = room_queries_every(&cfg, cfg.grid.resolution_m * 0.9);
-        let qs = [queries.to_query_set(&dev).unwrap()];
-        let images =
-            Tensor::randn(0f32, 1.0, (1, cfg.input_channels(), cfg.image_height, cfg.image_width), &dev)
-                .unwrap();
-        let features = model.features(&images, false).unwrap();
-        let (_, e, fh, fw) = features.dims4().unwrap();
-        let flat = features.flatten_from(2).unwrap().transpose(1, 2).unwrap().contiguous().unwrap();
-        let (rows, cols) = (cfg.grid.rows, cfg.grid.cols);
-        let bev_query = Tensor::zeros((1, rows * cols, e), DType::F32, &dev).unwrap();
-        let memory = Tensor::randn(0f32, 1.0, (1, rows, cols, e), &dev).unwrap();
+        let Inputs { qs, images, flat, feature_hw: (fh, fw), bev_query, memory } =
+            inputs(&cfg, &model, &queries);
         let name = format!("{}_dense_{}_queries", cfg.name, queries.len());
         group.bench_function(format!("{name}/forward"), |b| {
             b.iter_custom(|n| cpu_time_of(n, || drop(model.forward(&images, &qs, false).unwrap())))
