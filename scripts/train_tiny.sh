@@ -13,9 +13,11 @@
 #   ROW is one of base, sda, sgc, aug. EPOCHS=N (default 6) sets the epochs of every row, TAU the logit
 #   adjustment of eval and noise, SEED (default 1) the seed of train (initial weights, dropout, data order,
 #   augmentation). `seeds ROW` trains and evaluates ROW with seeds 1, 2 and 3 (SEEDS="..." for others) and
-#   prints the mean +- sd of each metric, with and without noise. SCENES=180 trains on 90 more scenes (seeds
-#   148..237) and names the weights tiny_ROW_s180 (the committed model, sample_logs/README.md).
-# Runs at nice 19; a row of 6 epochs took 9.5 to 10 min on 2 idle cores (docs/model.md; SCENES=180 about 2.4 min an epoch). Not part of CI.
+#   prints the mean +- sd of each metric, with and without noise (NOISES="none" for the clean scores only).
+#   SCENES=180 trains on 90 more scenes (seeds 148..237) and names the weights tiny_ROW_s180 (the committed
+#   model, sample_logs/README.md).
+# Runs at nice 19; a row of 6 epochs took 9.5 to 10 min on 2 idle cores (docs/model.md; SCENES=180 about
+# 2.4 min an epoch). Not part of CI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=target/tiny
@@ -38,7 +40,8 @@ epochs="${EPOCHS:-6}"
 tau="${TAU:-0.5}"
 acc="${ACC:-0.5}"
 seed="${SEED:-1}"
-acc_tag="_a${acc/./}"
+run_tag="_a${acc/./}"
+[ "$epochs" = 6 ] || run_tag+="_e$epochs"  # the window, and the epochs when not 6
 train_stride=10
 heldout_stride=5
 
@@ -75,7 +78,7 @@ row_flags() {
 weights() {
   local seed_tag=""
   [ "$seed" = 1 ] || seed_tag="_seed$seed"
-  echo "$work/tiny_$1$tag$acc_tag$seed_tag.safetensors"
+  echo "$work/tiny_$1$tag$run_tag$seed_tag.safetensors"
 }
 
 train() {
@@ -102,7 +105,7 @@ evaluate() {
   local row=$1
   # shellcheck disable=SC2046
   run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
-    --logit-adjust "$tau" --json >"$work/eval_$row$tag$acc_tag.json"
+    --logit-adjust "$tau" --json >"$work/eval_$row$tag$run_tag.json"
   # shellcheck disable=SC2046
   run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
     --logit-adjust "$tau"
@@ -123,24 +126,27 @@ noise() {
 }
 
 # ROW trained with each seed of SEEDS, scored on the held-out scenes without and with each noise; the
-# mean +- sd (sample sd, n - 1) of Acc, mRecall, mPrecision and mIoU under both protocols.
+# mean +- sd (sample sd, n - 1) of Acc, mRecall, mPrecision and mIoU under both protocols. Weights and
+# scores already in target/tiny/ are reused, so an interrupted run goes on where it stopped.
 seeds() {
   local row=$1 s n
   for s in ${SEEDS:-1 2 3}; do
     seed=$s
     [ -e "$(weights "$row")" ] || train "$row"
-    for n in none 5,0 0,5 5,5; do
-      local noise_flag=()
+    for n in ${NOISES:-none 5,0 0,5 5,5}; do
+      local noise_flag=() out="$work/seeds_${row}$tag${run_tag}_${s}_${n/,/_}.json"
       [ "$n" = none ] || noise_flag=(--noise "$n")
+      [ -e "$out" ] && continue
       # shellcheck disable=SC2046
       run eval $(heldout_files) --weights "$(weights "$row")" --frame-stride "$heldout_stride" \
-        --logit-adjust "$tau" --json "${noise_flag[@]}" >"$work/seeds_${row}$tag${acc_tag}_${s}_${n/,/_}.json"
+        --logit-adjust "$tau" --json "${noise_flag[@]}" >"$out.part" && mv "$out.part" "$out"
     done
   done
-  python3 - "$work" "$row$tag$acc_tag" ${SEEDS:-1 2 3} <<'PY'
+  local noises="${NOISES:-none 5,0 0,5 5,5}"
+  python3 - "$work" "$row$tag$run_tag" "${noises//,/_}" ${SEEDS:-1 2 3} <<'PY'
 import json, statistics, sys
-work, name, seeds = sys.argv[1], sys.argv[2], sys.argv[3:]
-for noise in ["none", "5_0", "0_5", "5_5"]:
+work, name, noises, seeds = sys.argv[1], sys.argv[2], sys.argv[3].split(), sys.argv[4:]
+for noise in noises:
     for protocol in ["camera-visible", "depth-observed"]:
         runs = [json.load(open(f"{work}/seeds_{name}_{s}_{noise}.json"))[protocol] for s in seeds]
         cells = []

@@ -590,6 +590,47 @@ fn training_fits_one_frame() -> Result<()> {
     Ok(())
 }
 
+/// Every trainable variable of the tiny model (SDA, SGC, ground queries) gets a gradient from the loss.
+/// candle-nn's fused layer norm and last-axis softmax have no backward, and until 24 Dec they cut the
+/// encoder and the backbone off: only the decoder trained (`model::ops`). After one step, so that SGC's
+/// zero-initialised `f_ds` passes a gradient back to `f_pos` too. `value_proj` is built but not applied
+/// (360BEV), so it gets none.
+#[test]
+fn every_trainable_variable_gets_a_gradient() -> Result<()> {
+    use humanoidpano::model::train::{Example, batch_loss, trainable_vars};
+    let cfg = tiny_test_config();
+    assert!(cfg.view_transform.attention.sda && cfg.view_transform.attention.sgc && cfg.ground_queries);
+    let mut trainer = Trainer::new(&cfg, TrainerParams { seed: 3, ..Default::default() })?;
+    let queries = test_queries(&cfg);
+    let labels: Vec<Option<u8>> = (0..cfg.grid.cell_count()).map(|c| Some((c % 3) as u8)).collect();
+    let (target, mask) = one_hot_targets(&labels, cfg.n_classes, 12, 12, &DEV)?;
+    let image = Tensor::randn(0f32, 1.0, (cfg.input_channels(), cfg.image_height, cfg.image_width), &DEV)?;
+    let ex = Example { image, queries: queries.to_query_set(&DEV)?, target, mask };
+    trainer.train_step(std::slice::from_ref(&ex))?;
+    let grads = batch_loss(&trainer.model, std::slice::from_ref(&ex), true, None)?.backward()?;
+    let names: HashMap<candle_core::TensorId, String> = {
+        let data = trainer.varmap.data().lock().map_err(|_| anyhow::anyhow!("varmap lock"))?;
+        data.iter().map(|(name, var)| (var.as_tensor().id(), name.clone())).collect()
+    };
+    let mut without = Vec::new();
+    for var in trainable_vars(&trainer.varmap) {
+        let name = names[&var.as_tensor().id()].clone();
+        if name.contains("value_proj") {
+            continue;
+        }
+        let size = match grads.get(var.as_tensor()) {
+            Some(g) => g.abs()?.sum_all()?.to_scalar::<f32>()?,
+            None => 0.0,
+        };
+        if !(size > 0.0) {
+            without.push(name);
+        }
+    }
+    without.sort();
+    assert!(without.is_empty(), "variables without a gradient: {without:?}");
+    Ok(())
+}
+
 /// Every tensor of `varmap`, by name, as bits.
 fn weight_bits(varmap: &candle_nn::VarMap) -> Result<Vec<(String, Vec<u32>)>> {
     let data = varmap.data().lock().map_err(|_| anyhow::anyhow!("varmap lock"))?;

@@ -257,8 +257,9 @@ fn strip_timing(reviews: &[RunReview]) -> Vec<Cow<'_, RunReview>> {
         .collect()
 }
 
-/// With `--weights`, the review runs the model on every frame with ground truth and scores it as the viewer
-/// compares maps; `hpano eval`'s own scoring of the same frames agrees within a point.
+/// With `--weights`, the review runs the model on every frame with ground truth (on the depth of the
+/// accumulation window it is given) and scores it as the viewer compares maps; `hpano eval`'s own scoring of
+/// the same frames with the same window agrees within a point.
 #[test]
 fn review_runs_the_model_given_weights() -> Result<()> {
     use humanoidpano::model::weights::Weights;
@@ -268,10 +269,13 @@ fn review_runs_the_model_given_weights() -> Result<()> {
     record(&world, &path, &RecordOptions { pano_width: 512, ..Default::default() }, &mut |_| {})?;
     let weights = Weights::load(&hpano_tests::repo_root().join("sample_logs/tiny.safetensors"))?;
     let model = weights.model()?;
+    // The depth of both: each frame's scan and those of the last 0.3 s (`--accumulate 0.3`).
+    let depth = pipeline::model_io::DepthOptions::new(0.3)?;
     let run = review::measure::ModelRun {
         model: &model,
         cfg: &weights.config,
         adjustment: None,
+        depth,
         id: "tiny".into(),
     };
     let options = ReviewOptions { refine: false, calib_frames: 2, ..ReviewOptions::default() };
@@ -285,7 +289,7 @@ fn review_runs_the_model_given_weights() -> Result<()> {
         std::slice::from_ref(&path),
         &weights.config,
         Some(&model),
-        &pipeline::eval::EvalOptions { frame_stride: 1, ..Default::default() },
+        &pipeline::eval::EvalOptions { frame_stride: 1, depth, ..Default::default() },
         &mut |_| {},
     )?;
     assert!(

@@ -39,10 +39,11 @@ pub fn run(args: InferArgs) -> Result<()> {
     let model = weights.model()?;
     let adjustment = args.logit_adjust.offsets(&weights)?;
     let depth = args.accumulate.options(Some(&weights))?;
-    let options = InferOptions { trace_stride: args.trace_stride, adjustment: adjustment.as_deref(), depth };
+    let options = InferOptions { trace_stride: args.trace_stride, adjustment: adjustment.as_deref() };
     let mut bars = progress::FileBars::new("infer");
+    let cfg = &weights.config;
     let InferSummary { path, predictions } =
-        infer_recording(&args.input, &args.out, &model, &weights.config, &options, &mut |p| bars.show(p))?;
+        infer_recording(&args.input, &args.out, &model, cfg, &options, depth, &mut |p| bars.show(p))?;
     eprintln!(
         "wrote {} ({predictions} predictions, traces of the query cells on a {}-cell stride)",
         path.display(),

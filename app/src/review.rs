@@ -15,7 +15,7 @@ use review::measure::{ModelRun, ReviewOptions};
 use review::report::ReportContext;
 use review::{Flag, RunReview};
 
-use crate::train::LogitAdjust;
+use crate::train::{Accumulate, LogitAdjust};
 
 #[derive(Debug, clap::Args)]
 pub struct ReviewArgs {
@@ -29,6 +29,8 @@ pub struct ReviewArgs {
     pub weights: Option<PathBuf>,
     #[command(flatten)]
     pub logit_adjust: LogitAdjust,
+    #[command(flatten)]
+    pub accumulate: Accumulate,
     /// Skip the quick refinement of the extrinsic (the NID and tracked rotation are still measured).
     #[arg(long)]
     pub no_refine: bool,
@@ -152,16 +154,19 @@ pub fn run(args: ReviewArgs) -> anyhow::Result<()> {
     };
     let model = weights.as_ref().map(|w| w.model()).transpose()?;
     let adjustment = weights.as_ref().map(|w| args.logit_adjust.offsets(w)).transpose()?.flatten();
+    let depth = args.accumulate.options(weights.as_ref())?;
     let model_run = match (&weights, &model, &args.weights) {
         (Some(w), Some(m), Some(path)) => Some(ModelRun {
             model: m,
             cfg: &w.config,
             adjustment: adjustment.as_deref(),
+            depth,
             id: format!(
-                "{}:{}:{}",
+                "{}:{}:{}:{}",
                 path.display(),
                 std::fs::metadata(path).map_or(0, |m| m.len()),
-                args.logit_adjust.tau
+                args.logit_adjust.tau,
+                depth.accumulate_s
             ),
         }),
         _ => None,

@@ -78,7 +78,7 @@ pub(crate) fn config_from_arg(arg: &str) -> Result<ModelConfig> {
     Ok(cfg)
 }
 
-/// The `--accumulate SECONDS` of `hpano train`, `infer`, `eval` and `view`.
+/// The `--accumulate SECONDS` of `hpano train`, `infer`, `eval`, `view` and `review`.
 #[derive(Debug, Clone, Copy, Default, clap::Args)]
 pub struct Accumulate {
     /// Add the scans of the last SECONDS (0 to 10) to each frame's LiDAR depth, moved into the frame with
@@ -89,10 +89,15 @@ pub struct Accumulate {
 }
 
 impl Accumulate {
-    /// The depth options: the given window, else the one `weights` were trained with, else 0.
+    /// The depth options: the given window, else the one `weights` were trained with, else 0. A window in
+    /// the weights that is not a number is an error, as a bad class-weight note is.
     pub(crate) fn options(self, weights: Option<&Weights>) -> Result<DepthOptions> {
-        let trained =
-            weights.and_then(|w| w.metadata.get(ACCUMULATE_KEY)).and_then(|s| s.parse::<f64>().ok());
+        let trained = match weights.and_then(|w| w.metadata.get(ACCUMULATE_KEY)) {
+            Some(note) => Some(note.trim().parse::<f64>().with_context(|| {
+                format!("weights file: `{ACCUMULATE_KEY}` is {note:?}, not a number of seconds")
+            })?),
+            None => None,
+        };
         Ok(DepthOptions::new(self.seconds.or(trained).unwrap_or(0.0))?)
     }
 }
@@ -222,30 +227,67 @@ mod tests {
 
     use super::*;
 
+    /// An untrained small model, saved with whatever metadata notes a test gives.
+    struct Untrained {
+        cfg: ModelConfig,
+        trainer: Trainer,
+        dir: tempfile::TempDir,
+    }
+
+    impl Untrained {
+        fn new() -> Self {
+            let mut cfg = ModelConfig::tiny();
+            cfg.image_width = 32;
+            cfg.image_height = 16;
+            cfg.grid = GridSpec { rows: 4, cols: 4, resolution_m: 0.5, z_clip_m: 0.8 };
+            let trainer = Trainer::new(&cfg, TrainerParams::default()).unwrap();
+            Self { cfg, trainer, dir: tempfile::tempdir().unwrap() }
+        }
+
+        fn saved_with(&self, notes: &[(&str, String)]) -> Weights {
+            let path = self.dir.path().join("w.safetensors");
+            save_varmap(&path, &self.cfg, &self.trainer.varmap, notes).unwrap();
+            Weights::load(&path).unwrap()
+        }
+    }
+
     #[test]
     fn logit_adjust_needs_class_weights_and_a_sane_tau() {
-        let mut cfg = ModelConfig::tiny();
-        cfg.image_width = 32;
-        cfg.image_height = 16;
-        cfg.grid = GridSpec { rows: 4, cols: 4, resolution_m: 0.5, z_clip_m: 0.8 };
-        let trainer = Trainer::new(&cfg, TrainerParams::default()).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("w.safetensors");
-        let weights_with = |note: &str| {
-            save_varmap(&path, &cfg, &trainer.varmap, &[(CLASS_WEIGHTS_KEY, note.to_string())]).unwrap();
-            Weights::load(&path).unwrap()
-        };
+        let model = Untrained::new();
+        let weights_with = |note: &str| model.saved_with(&[(CLASS_WEIGHTS_KEY, note.to_string())]);
         let unweighted = weights_with("none");
         assert_eq!(LogitAdjust { tau: 0.0 }.offsets(&unweighted).unwrap(), None);
         let err = LogitAdjust { tau: 0.5 }.offsets(&unweighted).unwrap_err().to_string();
         assert!(err.contains("without class weights"), "{err}");
         let note: Vec<String> =
-            (0..cfg.n_classes).map(|k| if k == 2 { "0.1".into() } else { "1".into() }).collect();
+            (0..model.cfg.n_classes).map(|k| if k == 2 { "0.1".into() } else { "1".into() }).collect();
         let weighted = weights_with(&note.join(","));
         let a = LogitAdjust { tau: 0.5 }.offsets(&weighted).unwrap().unwrap();
         assert!((a[2] - 0.5 * 10f32.ln()).abs() < 1e-6 && a[0] == 0.0);
         for bad in [f32::NAN, -0.1, 2.5] {
             assert!(LogitAdjust { tau: bad }.offsets(&weighted).is_err(), "{bad}");
         }
+    }
+
+    /// The window comes from the flag, else the weights, else 0; a window in the weights that is not a
+    /// number, or out of range, is an error naming the key or the flag.
+    #[test]
+    fn the_accumulation_window_comes_from_the_flag_then_the_weights() {
+        let model = Untrained::new();
+        let weights_with = |note: Option<&str>| {
+            let notes: Vec<(&str, String)> =
+                note.map(|n| (ACCUMULATE_KEY, n.to_string())).into_iter().collect();
+            model.saved_with(&notes)
+        };
+        let (unset, flag) = (Accumulate { seconds: None }, Accumulate { seconds: Some(0.3) });
+        let trained = weights_with(Some("0.5"));
+        assert_eq!(unset.options(None).unwrap().accumulate_s, 0.0);
+        assert_eq!(unset.options(Some(&trained)).unwrap().accumulate_s, 0.5);
+        assert_eq!(flag.options(Some(&trained)).unwrap().accumulate_s, 0.3);
+        assert_eq!(unset.options(Some(&weights_with(None))).unwrap().accumulate_s, 0.0);
+        let err = unset.options(Some(&weights_with(Some("half")))).unwrap_err().to_string();
+        assert!(err.contains(ACCUMULATE_KEY) && err.contains("half"), "{err}");
+        let err = unset.options(Some(&weights_with(Some("12")))).unwrap_err().to_string();
+        assert!(err.contains("--accumulate"), "{err}");
     }
 }

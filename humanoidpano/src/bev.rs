@@ -256,7 +256,13 @@ impl BevLabels {
 
     /// Adds the observed cells of each class to `counts[class]` (classes beyond `counts` are skipped).
     pub fn add_class_counts(&self, counts: &mut [u64]) {
-        for (&l, &o) in self.labels.iter().zip(&self.observed) {
+        self.add_class_counts_in(&self.observed, counts);
+    }
+
+    /// Adds the cells of each class where `cells` is true to `counts[class]` (classes beyond `counts` are
+    /// skipped; `cells` is zipped with the labels, so a shorter mask counts fewer cells).
+    pub fn add_class_counts_in(&self, cells: &[bool], counts: &mut [u64]) {
+        for (&l, &o) in self.labels.iter().zip(cells) {
             if o && let Some(c) = counts.get_mut(l as usize) {
                 *c += 1;
             }

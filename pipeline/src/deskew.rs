@@ -31,12 +31,29 @@ pub fn deskew_with_extrinsic(
     pano_stamp_ns: u64,
     pano_from_lidar: &Isometry3,
 ) -> Option<Vec<LidarPoint>> {
+    deskew_scans_with_extrinsic([scan], tf, odom_frame, pano_frame, pano_stamp_ns, pano_from_lidar)
+}
+
+/// [`deskew_with_extrinsic`] for several scans moved to one stamp (`--accumulate`'s earlier scans beside
+/// the frame's own), their points in the order of `scans`; the pose at the stamp is looked up once.
+pub fn deskew_scans_with_extrinsic<'a>(
+    scans: impl IntoIterator<Item = &'a LidarScan>,
+    tf: &TfBuffer,
+    odom_frame: &str,
+    pano_frame: &str,
+    pano_stamp_ns: u64,
+    pano_from_lidar: &Isometry3,
+) -> Option<Vec<LidarPoint>> {
     let odom_from_pano_at_stamp = tf.lookup(odom_frame, pano_frame, pano_stamp_ns).ok()?;
     // The tree's shape does not change with time, so a lookup that works once works at every time; should
     // one fail anyway, that point keeps the stamp's pose (it stays as recorded) rather than jumping.
     let odom_from_lidar =
         |ns: u64| tf.lookup(odom_frame, pano_frame, ns).unwrap_or(odom_from_pano_at_stamp) * *pano_from_lidar;
-    Some(deskew(scan, pano_stamp_ns, &odom_from_lidar, POSE_BUCKET_NS))
+    let mut points = Vec::new();
+    for scan in scans {
+        points.extend(deskew(scan, pano_stamp_ns, &odom_from_lidar, POSE_BUCKET_NS));
+    }
+    Some(points)
 }
 
 #[cfg(test)]

@@ -5,14 +5,15 @@ use std::path::PathBuf;
 
 use humanoidpano::bev::BevLabels;
 use humanoidpano::classes::NUM_CLASSES;
+use humanoidpano::image::DepthImage;
 use humanoidpano::metrics::{ConfusionMatrix, MetricOptions, Metrics};
 use humanoidpano::model::candle_core::Device;
 use humanoidpano::model::{HumanoidPano, ModelConfig};
 use humanoidpano::rotate::{DepthResampling, rotate_depth, rotate_f32, sphere_rotation};
 
 use crate::model_io::{
-    DepthOptions, FileProgress, depth_observed_mask, frame_depth, frame_gravity, frame_inputs, frame_labels,
-    predict_frame,
+    DepthOptions, FileProgress, FrameInputs, depth_observed_mask, frame_depth, frame_gravity, frame_inputs,
+    frame_labels, predict_frame,
 };
 use crate::source::Source;
 use crate::{Error, Result};
@@ -187,19 +188,21 @@ pub fn evaluate(
             frames += 1;
             let earlier = source.scans_before(i, options.depth.accumulate_s);
             let gravity = frame_gravity(&frame, &source.tf);
+            let noisy = |depth: DepthImage| match rotation {
+                Some(r) => rotate_depth(&depth, r, DepthResampling::Splat),
+                None => depth,
+            };
             let Some(model) = model else {
-                let mut depth = frame_depth(&frame, &source.tf, &earlier, cfg)?;
-                if let Some(r) = rotation {
-                    depth = rotate_depth(&depth, r, DepthResampling::Splat);
-                }
+                let depth = noisy(frame_depth(&frame, &source.tf, &earlier, cfg)?);
                 baseline.push((gt, depth_observed_mask(cfg, &depth, &gravity)?));
                 continue;
             };
-            let mut inputs = frame_inputs(&frame, &source.tf, &earlier, cfg)?;
-            if let Some(r) = rotation {
-                inputs.pano = rotate_f32(&inputs.pano, r);
-                inputs.depth = rotate_depth(&inputs.depth, r, DepthResampling::Splat);
-            }
+            let FrameInputs { pano, depth } = frame_inputs(&frame, &source.tf, &earlier, cfg)?;
+            let pano = match rotation {
+                Some(r) => rotate_f32(&pano, r),
+                None => pano,
+            };
+            let inputs = FrameInputs { pano, depth: noisy(depth) };
             let prediction = predict_frame(model, cfg, &inputs, &gravity, options.adjustment, &device)?;
             scores.add(&gt.labels, &gt.observed, &prediction.labels, &prediction.queries.mask())?;
         }
@@ -211,12 +214,8 @@ pub fn evaluate(
         // Each protocol's baseline predicts the most frequent class of the cells that protocol scores.
         let (mut visible, mut observed) = ([0u64; NUM_CLASSES], [0u64; NUM_CLASSES]);
         for (gt, measured) in &baseline {
-            for ((&label, &seen), &m) in gt.labels.iter().zip(&gt.observed).zip(measured) {
-                if seen && (label as usize) < NUM_CLASSES {
-                    visible[label as usize] += 1;
-                    observed[label as usize] += u64::from(m != 0);
-                }
-            }
+            gt.add_class_counts(&mut visible);
+            gt.add_class_counts_in(&depth_observed(&gt.observed, measured), &mut observed);
         }
         let majority =
             |counts: &[u64; NUM_CLASSES]| (0..NUM_CLASSES).max_by_key(|&k| counts[k]).unwrap_or(0) as u8;

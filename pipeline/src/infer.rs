@@ -26,8 +26,6 @@ pub struct InferOptions<'a> {
     pub trace_stride: usize,
     /// Per-class logit offsets (logit adjustment), if any.
     pub adjustment: Option<&'a [f32]>,
-    /// How the depth is made (de-skew, accumulation).
-    pub depth: DepthOptions,
 }
 
 /// What `infer_recording` wrote.
@@ -40,13 +38,15 @@ pub struct InferSummary {
 
 /// Runs `model` (of config `cfg`) on every panorama of `input` and writes `output`: a copy of `input` whose
 /// prediction topics (older ones dropped) hold a `BevMap` and an `SdaTrace` right after each panorama.
-/// `progress` is called before the first frame and after each one.
+/// `depth` says which scans each frame's depth is made of. `progress` is called before the first frame and
+/// after each one.
 pub fn infer_recording(
     input: &Path,
     output: &Path,
     model: &HumanoidPano,
     cfg: &ModelConfig,
     options: &InferOptions<'_>,
+    depth: DepthOptions,
     progress: &mut dyn FnMut(FileProgress),
 ) -> Result<InferSummary> {
     let device = Device::Cpu;
@@ -62,7 +62,7 @@ pub fn infer_recording(
     for i in 0..total {
         progress(FileProgress { file: 0, done: i + 1, total });
         let frame = source.frame(i)?;
-        let earlier = source.scans_before(i, options.depth.accumulate_s);
+        let earlier = source.scans_before(i, depth.accumulate_s);
         outputs
             .insert(frame.stamp_ns, infer_frame(&frame, &source.tf, &earlier, model, cfg, options, &device)?);
     }

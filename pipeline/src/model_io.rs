@@ -20,7 +20,7 @@ use recording::frames::Frame;
 use recording::msgs::BevMap;
 use recording::tf::TfBuffer;
 
-use crate::deskew::{DEFAULT_ODOM_FRAME, deskew_with_extrinsic};
+use crate::deskew::{DEFAULT_ODOM_FRAME, deskew_scans_with_extrinsic};
 use crate::source::Source;
 use crate::{Error, Result};
 
@@ -87,14 +87,9 @@ pub fn frame_points(frame: &Frame, tf: &TfBuffer, earlier: &[LidarScan]) -> Vec<
         return Vec::new();
     };
     let (odom, pano_frame, stamp) = (DEFAULT_ODOM_FRAME, frame.pano_frame(), frame.pano_stamp_ns);
-    let mut points = deskew_with_extrinsic(scan, tf, odom, pano_frame, stamp, pano_from_lidar)
-        .unwrap_or_else(|| scan.points.clone());
-    for past in earlier {
-        if let Some(moved) = deskew_with_extrinsic(past, tf, odom, pano_frame, stamp, pano_from_lidar) {
-            points.extend(moved);
-        }
-    }
-    points
+    let scans = std::iter::once(scan).chain(earlier);
+    deskew_scans_with_extrinsic(scans, tf, odom, pano_frame, stamp, pano_from_lidar)
+        .unwrap_or_else(|| scan.points.clone())
 }
 
 /// The frame's LiDAR depth panorama at [`depth_size`] from [`frame_points`] (empty without scan or

@@ -16,7 +16,7 @@ use humanoidpano::model::{HumanoidPano, ModelConfig};
 use pipeline::calib::{evenly_spaced, load_calib_frames};
 use pipeline::compare;
 use pipeline::info::error_chain;
-use pipeline::model_io::{frame_gravity, frame_inputs, predict_frame};
+use pipeline::model_io::{DepthOptions, frame_gravity, frame_inputs, predict_frame};
 use pipeline::source::Source;
 use recording::file::Recording;
 use recording::frames::{Frame, FrameIndex, PAIRING_TOLERANCE_NS, Topics, load_transforms};
@@ -91,7 +91,9 @@ pub struct ModelRun<'a> {
     pub model: &'a HumanoidPano,
     pub cfg: &'a ModelConfig,
     pub adjustment: Option<&'a [f32]>,
-    /// Names the weights in the part fingerprint (path and size, say).
+    /// Which scans each frame's depth is made of (the weights' `--accumulate` window, as `hpano eval`).
+    pub depth: DepthOptions,
+    /// Names the weights in the part fingerprint (path, size and the options, say).
     pub id: String,
 }
 
@@ -289,7 +291,8 @@ fn frames(
 }
 
 fn predicted_map(source: &Source, frame: &Frame, m: &ModelRun<'_>, device: &Device) -> Option<BevMap> {
-    let inputs = frame_inputs(frame, &source.tf, &[], m.cfg).ok()?;
+    let earlier = source.scans_before(frame.index, m.depth.accumulate_s);
+    let inputs = frame_inputs(frame, &source.tf, &earlier, m.cfg).ok()?;
     let gravity = frame_gravity(frame, &source.tf);
     let prediction = predict_frame(m.model, m.cfg, &inputs, &gravity, m.adjustment, device).ok()?;
     Some(pipeline::infer::prediction_map(frame, m.cfg, &gravity, prediction))

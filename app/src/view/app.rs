@@ -668,8 +668,9 @@ mod tests {
         let expected = viewer_plugins::FrameScore::from_maps(FRAME, frame.frame.stamp_ns, gt, pred).unwrap();
         assert_eq!(session.info.scores[FRAME], Some(expected));
         assert!(session.cache.contains(FRAME));
+        // The weights were trained with 0.5 s of scans (`hpano.accumulate_s`), so the live depth uses them too.
         h.get_by_label(
-            "predictions by tiny.safetensors, made live from each frame's panorama and its own scan",
+            "predictions by tiny.safetensors, made live from each frame's panorama and the scans of the last 0.5 s",
         );
 
         // The SDA samples of a traced cell ahead-right of the robot, in the panorama and the sphere.

@@ -357,16 +357,14 @@ impl Worker {
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         // Posted before the queue hears of it, so that a frame the window starts to wait for meanwhile is
         // either seen awaited here or already in the replies when the window drains them (`await_frame`).
-        if self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_err() {
-            self.finished(wish, urgent);
-            return false;
-        }
+        let sent = self.replies.send(Reply::Frame { index: wish.index, result, decode_ms }).is_ok();
         // A frame the window does not wait for changes nothing on screen: the next pass takes it in (waking
         // the window for it would spend the cores on a pass while the next frame decodes).
-        if self.finished(wish, urgent) {
+        let awaited = self.finished(wish, urgent);
+        if sent && awaited {
             (self.wake)();
         }
-        true
+        sent
     }
 
     /// Takes `wish` off the work under way; whether the window waits for it.

@@ -87,11 +87,8 @@ impl LiveModel {
     /// `frame` with the model's prediction and SDA trace in place of the recorded ones; the earlier scans
     /// of `--accumulate` come from `context`'s recording.
     pub fn predict(&self, frame: &ViewFrame, context: &RecordingContext) -> pipeline::Result<ViewFrame> {
-        let options = InferOptions {
-            trace_stride: self.trace_stride,
-            adjustment: self.adjustment.as_deref(),
-            depth: self.depth,
-        };
+        let options =
+            InferOptions { trace_stride: self.trace_stride, adjustment: self.adjustment.as_deref() };
         let earlier = match &context.scans {
             Some((recording, frames)) => {
                 scans_before(recording, frames, frame.frame.index, self.depth.accumulate_s)

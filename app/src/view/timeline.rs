@@ -119,15 +119,12 @@ impl Playback {
             return None;
         }
         let last = timeline.len() - 1;
-        let end = timeline.seconds_of(last);
-        let first = *timeline.stamps_ns.first()?;
-        let at = first + (self.clock_s.max(0.0) * 1e9) as u64;
-        let current = timeline.stamps_ns.partition_point(|&s| s <= at).saturating_sub(1);
+        let current = frame_under(timeline, self.clock_s)?;
         let next_s = if current < last {
             timeline.seconds_of(current + 1)
         } else if self.loop_at_end {
             // The last frame's period, as `advance` keeps it on screen before the loop.
-            end + if last > 0 { end / last as f64 } else { 0.0 }
+            timeline.seconds_of(last) + last_frame_period_s(timeline)
         } else {
             return None;
         };
@@ -140,9 +137,7 @@ impl Playback {
             return None;
         }
         let end = timeline.seconds_of(timeline.len() - 1);
-        // Looping, the last frame is shown for one mean frame period too before the first comes back.
-        let period = if timeline.len() > 1 { end / (timeline.len() - 1) as f64 } else { 0.0 };
-        let span = end + period;
+        let span = end + last_frame_period_s(timeline);
         self.clock_s += dt_s.min(0.25) * self.speed as f64;
         if self.loop_at_end && self.clock_s >= span {
             self.clock_s = if span > 0.0 { self.clock_s.rem_euclid(span) } else { 0.0 };
@@ -150,10 +145,23 @@ impl Playback {
             self.clock_s = end;
             self.playing = false;
         }
-        let first = *timeline.stamps_ns.first()?;
-        let at = first + (self.clock_s * 1e9) as u64;
-        Some(timeline.stamps_ns.partition_point(|&s| s <= at).saturating_sub(1))
+        frame_under(timeline, self.clock_s)
     }
+}
+
+/// The frame on screen at playback clock `clock_s` (seconds since the first frame): the last one stamped
+/// at or before it. None for an empty timeline.
+fn frame_under(timeline: &Timeline, clock_s: f64) -> Option<usize> {
+    let first = *timeline.stamps_ns.first()?;
+    let at = first + (clock_s.max(0.0) * 1e9) as u64;
+    Some(timeline.stamps_ns.partition_point(|&s| s <= at).saturating_sub(1))
+}
+
+/// Looping, how long the last frame stays on screen before the first comes back: one mean frame period
+/// (0 for a single frame).
+fn last_frame_period_s(timeline: &Timeline) -> f64 {
+    let last = timeline.len().saturating_sub(1);
+    if last > 0 { timeline.seconds_of(last) / last as f64 } else { 0.0 }
 }
 
 /// Keyboard: space play/pause, left/right step, Home/End. Returns the frame to seek to.

@@ -187,7 +187,7 @@ impl MsDeformableAttention3d {
                 let locations = offsets_uv.broadcast_add(&reference)?;
                 // [Nq, E] -> [Nq, heads, points], softmax over points (levels x points with one level).
                 let logits = aw.forward(query)?.reshape((nq, heads, points))?;
-                let weights = candle_nn::ops::softmax_last_dim(&logits)?;
+                let weights = super::ops::softmax_last_dim(&logits)?;
                 (locations, weights)
             }
             _ => {

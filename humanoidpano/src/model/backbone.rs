@@ -2,10 +2,11 @@
 //! head (360BEV's `Segformer`, key names `encoder_backbone.*`). Image features only; no BEV, no heads.
 
 use candle_core::{Module as _, ModuleT as _, Tensor};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, LayerNorm, Linear, VarBuilder};
+use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 use super::conv::conv2d_im2col;
+use super::ops::{LayerNorm, layer_norm, softmax_last_dim};
 
 /// Which encoder, with its configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -168,7 +169,7 @@ impl OverlapPatchEmbed {
         let cfg = Conv2dConfig { padding: patch / 2, stride, ..Default::default() };
         Ok(Self {
             proj: candle_nn::conv2d(cin, dim, patch, cfg, vb.pp("proj"))?,
-            norm: candle_nn::layer_norm(dim, 1e-5, vb.pp("norm"))?,
+            norm: layer_norm(dim, 1e-5, vb.pp("norm"))?,
         })
     }
 
@@ -196,7 +197,7 @@ impl EfficientAttention {
             let cfg = Conv2dConfig { stride: sr_ratio, ..Default::default() };
             Some((
                 candle_nn::conv2d(dim, dim, sr_ratio, cfg, vb.pp("sr"))?,
-                candle_nn::layer_norm(dim, 1e-5, vb.pp("norm"))?,
+                layer_norm(dim, 1e-5, vb.pp("norm"))?,
             ))
         } else {
             None
@@ -229,7 +230,7 @@ impl EfficientAttention {
         let k = kv.get(0)?.contiguous()?;
         let v = kv.get(1)?.contiguous()?;
         let attn = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? * (hd as f64).powf(-0.5))?;
-        let attn = candle_nn::ops::softmax_last_dim(&attn)?;
+        let attn = softmax_last_dim(&attn)?;
         let y = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, n, c))?;
         self.proj.forward(&y)
     }
@@ -309,14 +310,14 @@ impl MixVisionTransformer {
             for i in 0..cfg.depths[s] {
                 let vb = vb.pp(format!("block{}", s + 1)).pp(i);
                 stage.push(MitBlock {
-                    norm1: candle_nn::layer_norm(dim, 1e-6, vb.pp("norm1"))?,
+                    norm1: layer_norm(dim, 1e-6, vb.pp("norm1"))?,
                     attn: EfficientAttention::new(dim, cfg.num_heads[s], cfg.sr_ratios[s], vb.pp("attn"))?,
-                    norm2: candle_nn::layer_norm(dim, 1e-6, vb.pp("norm2"))?,
+                    norm2: layer_norm(dim, 1e-6, vb.pp("norm2"))?,
                     mlp: MixFfn::new(dim, dim * cfg.mlp_ratios[s], vb.pp("mlp"))?,
                 });
             }
             blocks.push(stage);
-            norms.push(candle_nn::layer_norm(dim, 1e-6, vb.pp(format!("norm{}", s + 1)))?);
+            norms.push(layer_norm(dim, 1e-6, vb.pp(format!("norm{}", s + 1)))?);
             linear_c.push(candle_nn::linear(
                 dim,
                 cfg.decoder_dim,

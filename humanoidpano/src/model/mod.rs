@@ -6,6 +6,7 @@ pub mod backbone;
 pub mod conv;
 pub mod decoder;
 pub mod input;
+pub mod ops;
 pub mod sampler;
 pub mod seeded;
 pub mod trace;

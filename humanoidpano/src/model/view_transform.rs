@@ -2,10 +2,11 @@
 //! (`cross_attn, norm, ffn, norm`) around PD attention. Takes reference points as input, computes none.
 
 use candle_core::{Module as _, Tensor};
-use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+use candle_nn::{Init, Linear, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 use super::attention::{AttentionConfig, AttentionIntermediates, SpatialCrossAttention, linear_init};
+use super::ops::{LayerNorm, layer_norm};
 use super::seeded::DropoutRng;
 
 /// The `360Attention_cfg` of 360BEV: number of layers and the FFN width around the attention config.
@@ -98,9 +99,9 @@ impl BevFormerLayer {
     pub fn new(cfg: &ViewTransformConfig, vb: VarBuilder) -> candle_core::Result<Self> {
         let e = cfg.attention.embed_dims;
         let attention = SpatialCrossAttention::new(&cfg.attention, vb.pp("attentions").pp("0"))?;
-        let norm0 = candle_nn::layer_norm(e, 1e-5, vb.pp("norms").pp("0"))?;
+        let norm0 = layer_norm(e, 1e-5, vb.pp("norms").pp("0"))?;
         let ffn = Ffn::new(e, cfg.feedforward_channels, cfg.ffn_dropout, vb.pp("ffns").pp("0"))?;
-        let norm1 = candle_nn::layer_norm(e, 1e-5, vb.pp("norms").pp("1"))?;
+        let norm1 = layer_norm(e, 1e-5, vb.pp("norms").pp("1"))?;
         Ok(Self { attention, norm0, ffn, norm1 })
     }
 
