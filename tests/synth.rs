@@ -453,6 +453,36 @@ fn drift_is_recorded_per_frame() -> Result<()> {
     Ok(())
 }
 
+#[test]
+fn a_realistic_recording_states_every_true_value() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let config = SynthConfig { realism: synthetic::Realism::REALISTIC, ..world(SEED, 1.0, 0.0).config };
+    let w = World::new(config)?;
+    let path = rec::record(&w, &dir.path().join("real.mcap"), &options(None), &mut |_| {})?;
+    let (all, metadata) = messages(&path)?;
+    let truth = &metadata[TRUTH_METADATA];
+    ensure!(truth["time_offset_ms"] == "35" && truth["rolling_shutter_ms"] == "25");
+    ensure!(truth["reflectivity_coupling"] == "0.3" && truth["exposure_drift"] == "true");
+    ensure!(truth["seam_parallax_m"] == "0.03" && truth["stitch_radius_m"] == "2");
+    let errors: Vec<f64> = serde_json::from_str(&truth["camera_stamp_error_ms"])?;
+    let stops: Vec<f64> = serde_json::from_str(&truth["exposure_stops"])?;
+    ensure!(errors.len() == 10 && stops.len() == 10);
+    ensure!(errors.iter().all(|e| (e - 35.0).abs() < 5.0), "stamp errors {errors:?}");
+    ensure!(errors.iter().any(|e| (e - 35.0).abs() > 0.05), "the jitter is there: {errors:?}");
+    // The readout is not truth: a camera's data sheet states it, and calibration may read it.
+    ensure!(metadata[rec::CAMERA_METADATA][rec::READOUT_MS_KEY] == "25");
+    // The panoramas keep the frame grid's stamps; the world rebuilt from the metadata is the same world.
+    let stamps: Vec<u64> = on(&all, rec::PANO_TOPIC).iter().map(|m| m.log_time_ns).collect();
+    ensure!(stamps == (0..10).map(|k| w.frame_stamp_ns(k)).collect::<Vec<_>>());
+    let rebuilt = world_of(&recording::file::Recording::open(&path)?)?;
+    ensure!(rebuilt.config.realism == w.config.realism);
+    ensure!(rebuilt.render_panorama(3, 64) == w.render_panorama(3, 64));
+    // /tf covers the last row the camera exposed and the last LiDAR firing.
+    let last_tf = on(&all, rec::TF_TOPIC).iter().map(|m| m.log_time_ns).max().context("no /tf")?;
+    ensure!(last_tf >= w.frame_stamp_ns(9) + w.frame_period_ns());
+    Ok(())
+}
+
 /// The world a synthetic recording was made from, rebuilt from its `hpano.synth` and `hpano.truth` metadata.
 fn world_of(recording: &recording::file::Recording) -> Result<World> {
     let synth = recording.metadata_named(rec::SYNTH_METADATA).context("hpano.synth metadata")?;
@@ -475,6 +505,7 @@ fn world_of(recording: &recording::file::Recording) -> Result<World> {
             )?,
             z_clip_m: get("bev_z_clip_m")?.parse()?,
         },
+        realism: synthetic::truth::realism_from_truth(truth)?,
     };
     Ok(World::new(config)?)
 }

@@ -56,6 +56,7 @@ fn walk() -> Result<Walk> {
         drift_deg: 0.0,
         lidar_rate: 20_000,
         jpeg_quality: 80,
+        ..crate::synth::SynthArgs::defaults()
     })?;
     let recording = Recording::open(&file)?;
     let counts = topic_counts(&recording);

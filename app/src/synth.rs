@@ -5,7 +5,7 @@ use anyhow::{Context as _, bail};
 use glam::DVec3;
 use humanoidpano::Isometry3;
 use humanoidpano::bev::BevGrid;
-use synthetic::{BevSpec, Mid360, RecordOptions, SynthConfig, World, record};
+use synthetic::{BevSpec, Mid360, Realism, RecordOptions, SynthConfig, World, record};
 
 #[derive(Clone, Debug, clap::Args)]
 pub struct SynthArgs {
@@ -41,6 +41,31 @@ pub struct SynthArgs {
     /// JPEG quality of the panorama, 1..=100.
     #[arg(long, default_value_t = 85)]
     pub jpeg_quality: u8,
+    /// Turn every realism option on at typical values (35 ms time offset, 1 ms jitter, 25 ms rolling
+    /// shutter, reflectivity coupling 0.3, exposure drift, lenses 0.03 m apart); the options below override
+    /// them one by one. The true values go to the `hpano.truth` metadata.
+    #[arg(long)]
+    pub realistic: bool,
+    /// Camera stamp minus the true mid-exposure time, ms (USB latency; -100..=500).
+    #[arg(long, allow_hyphen_values = true)]
+    pub time_offset_ms: Option<f64>,
+    /// 1-sigma jitter of each panorama stamp, ms (0..=20).
+    #[arg(long)]
+    pub time_jitter_ms: Option<f64>,
+    /// Rolling-shutter readout, top row to bottom row, ms (0: global shutter; at most the frame period).
+    #[arg(long)]
+    pub rolling_shutter_ms: Option<f64>,
+    /// How much LiDAR reflectivity follows the visible albedo, 0..=1 (1: fully; below 1 glass, mirrors and
+    /// black surfaces also lose returns).
+    #[arg(long)]
+    pub reflectivity_coupling: Option<f64>,
+    /// Auto-exposure and white balance that change over the walk (true or false).
+    #[arg(long, num_args = 0..=1, default_missing_value = "true")]
+    pub exposure_drift: Option<bool>,
+    /// Distance between the two lens centres, metres (0..=0.2; 0: one centre of projection); the images are
+    /// stitched at 2 m, so nearer objects break at the seams.
+    #[arg(long)]
+    pub seam_parallax_m: Option<f64>,
 }
 
 /// Parses "yaw,pitch,roll deg; x,y,z m" into the error transform (angles in degrees, offsets in metres).
@@ -87,8 +112,21 @@ pub fn parse_miscalibration(text: &str) -> anyhow::Result<Isometry3> {
 }
 
 impl SynthArgs {
+    /// The rig's imperfections: `--realistic`'s values or the ideal rig, each overridden by its own flag.
+    pub fn realism(&self) -> Realism {
+        let base = if self.realistic { Realism::REALISTIC } else { Realism::default() };
+        Realism {
+            time_offset_ms: self.time_offset_ms.unwrap_or(base.time_offset_ms),
+            time_jitter_ms: self.time_jitter_ms.unwrap_or(base.time_jitter_ms),
+            rolling_shutter_ms: self.rolling_shutter_ms.unwrap_or(base.rolling_shutter_ms),
+            reflectivity_coupling: self.reflectivity_coupling.unwrap_or(base.reflectivity_coupling),
+            exposure_drift: self.exposure_drift.unwrap_or(base.exposure_drift),
+            seam_parallax_m: self.seam_parallax_m.unwrap_or(base.seam_parallax_m),
+        }
+    }
+
     /// The command line's defaults (clap's, so they cannot drift from the flags' declarations).
-    fn defaults() -> Self {
+    pub(crate) fn defaults() -> Self {
         use clap::{Args as _, FromArgMatches as _};
         let command = SynthArgs::augment_args(clap::Command::new("synth"));
         let matches = command.get_matches_from(["synth", "--out", "defaults.mcap"]);
@@ -105,6 +143,7 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
         seed: a.seed,
         duration_s: a.seconds,
         drift_deg: a.drift_deg,
+        realism: a.realism(),
         lidar: Mid360 { points_per_second: a.lidar_rate, ..Mid360::default() },
         bev: BevSpec {
             grid: BevGrid { rows: a.bev_cells, cols: a.bev_cells, resolution_m: a.bev_res as f32 },
@@ -122,8 +161,14 @@ fn check(args: &SynthArgs) -> anyhow::Result<(SynthConfig, RecordOptions)> {
         return Ok((config, options));
     }
     let defaults = SynthArgs::defaults();
-    let flags: [(&str, &dyn Fn(&mut SynthArgs)); 7] = [
+    let flags: [(&str, &dyn Fn(&mut SynthArgs)); 13] = [
         ("--seconds", &|a| a.seconds = args.seconds),
+        ("--time-offset-ms", &|a| a.time_offset_ms = args.time_offset_ms),
+        ("--time-jitter-ms", &|a| a.time_jitter_ms = args.time_jitter_ms),
+        ("--rolling-shutter-ms", &|a| a.rolling_shutter_ms = args.rolling_shutter_ms),
+        ("--reflectivity-coupling", &|a| a.reflectivity_coupling = args.reflectivity_coupling),
+        ("--seam-parallax-m", &|a| a.seam_parallax_m = args.seam_parallax_m),
+        ("--realistic", &|a| a.realistic = args.realistic),
         ("--drift-deg", &|a| a.drift_deg = args.drift_deg),
         ("--lidar-rate", &|a| a.lidar_rate = args.lidar_rate),
         ("--bev-cells", &|a| a.bev_cells = args.bev_cells),
@@ -210,9 +255,20 @@ mod tests {
             drift_deg: 0.0,
             lidar_rate: 200_000,
             jpeg_quality: 85,
+            realistic: false,
+            time_offset_ms: None,
+            time_jitter_ms: None,
+            rolling_shutter_ms: None,
+            reflectivity_coupling: None,
+            exposure_drift: None,
+            seam_parallax_m: None,
         };
         assert!(check(&base()).is_ok());
-        let cases: [(&str, Box<dyn Fn(&mut SynthArgs)>); 7] = [
+        let cases: [(&str, Box<dyn Fn(&mut SynthArgs)>); 11] = [
+            ("--time-offset-ms", Box::new(|a| a.time_offset_ms = Some(f64::NAN))),
+            ("--rolling-shutter-ms", Box::new(|a| a.rolling_shutter_ms = Some(250.0))),
+            ("--reflectivity-coupling", Box::new(|a| a.reflectivity_coupling = Some(-0.5))),
+            ("--seam-parallax-m", Box::new(|a| a.seam_parallax_m = Some(3.0))),
             ("--lidar-rate", Box::new(|a| a.lidar_rate = 0)),
             ("--seconds", Box::new(|a| a.seconds = 0.0)),
             ("--seconds", Box::new(|a| a.seconds = -3.0)),

@@ -16,6 +16,6 @@ pub mod world;
 pub use recorder::{RecordOptions, record};
 pub use truth::truth_pano_from_lidar;
 pub use world::{
-    BevSpec, BevTruth, EPOCH_NS, MAX_DURATION_S, Mid360, Mid360Scan, Panorama, Rig, Scene, SynthConfig,
-    SynthError, Walk, World,
+    BevSpec, BevTruth, EPOCH_NS, Exposure, MAX_DURATION_S, Mid360, Mid360Scan, Panorama, Realism, Rig, Scene,
+    SynthConfig, SynthError, Walk, World,
 };

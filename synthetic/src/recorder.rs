@@ -12,6 +12,7 @@ use recording::writer::RecordingWriter;
 use recording::{Error, Result};
 
 use crate::truth::{PANO_FROM_LIDAR_KEY, TRUTH_METADATA, isometry_to_json};
+use crate::world::realism::STITCH_RADIUS_M;
 use crate::world::{BevTruth, EPOCH_NS, Mid360Scan, World};
 
 pub const PANO_TOPIC: &str = "/pano/image/compressed";
@@ -23,6 +24,11 @@ pub const BEV_GT_TOPIC: &str = "/humanoidpano/bev/gt";
 pub const TRUTH_TF_TOPIC: &str = "/synth/truth/tf";
 /// Metadata record with the simulation options.
 pub const SYNTH_METADATA: &str = "hpano.synth";
+/// Metadata record with what the camera's data sheet says (not truth: calibration may read it). Written when
+/// the camera has a rolling shutter: `rolling_shutter_readout_ms`, top row to bottom row.
+pub const CAMERA_METADATA: &str = "hpano.camera";
+/// Key of the readout time in [`CAMERA_METADATA`].
+pub const READOUT_MS_KEY: &str = "rolling_shutter_readout_ms";
 
 /// Largest panorama width `record` accepts (a typical GPU texture limit).
 pub const MAX_PANO_WIDTH: u32 = 8192;
@@ -148,6 +154,13 @@ pub fn record(
         truth_record(world, options, &true_pano_from_lidar, &recorded_pano_from_lidar, &base_from_pano),
     )?;
     writer.write_metadata(SYNTH_METADATA, synth_record(world, options))?;
+    let readout_ms = world.config.realism.rolling_shutter_ms;
+    if readout_ms > 0.0 {
+        writer.write_metadata(
+            CAMERA_METADATA,
+            BTreeMap::from([(READOUT_MS_KEY.to_owned(), readout_ms.to_string())]),
+        )?;
+    }
 
     let statics = TfMessage {
         transforms: vec![
@@ -162,8 +175,12 @@ pub fn record(
         write_frame(&mut writer, world, options, k, &mut odom_tf)?;
         on_frame(k);
     }
-    // Poses through the end of the last LiDAR frame (its points are fired until then).
-    let end = world.frame_stamp_ns(world.frame_count() - 1) + world.frame_period_ns();
+    // Poses through the end of the last LiDAR frame (its points are fired until then) and the last row the
+    // camera exposed, whichever is later.
+    let last = world.frame_count() - 1;
+    let last_row_s = world.exposure_time_s(last) + 0.5e-3 * world.config.realism.rolling_shutter_ms;
+    let last_row_ns = EPOCH_NS + (last_row_s.max(0.0) * 1e9).ceil() as u64;
+    let end = (world.frame_stamp_ns(last) + world.frame_period_ns()).max(last_row_ns);
     odom_tf.write_through(&mut writer, world, end)?;
     debug_assert!(start >= EPOCH_NS);
     writer.finish()
@@ -193,7 +210,37 @@ fn truth_record(
     if config.drift_deg > 0.0 {
         truth.insert("drift_topic".to_owned(), TRUTH_TF_TOPIC.to_owned());
     }
+    realism_truth(world, &mut truth);
     truth
+}
+
+/// The rig's imperfections in the `hpano.truth` record: each option, and per frame the camera's stamp error
+/// (when its clock is off) and exposure in stops (when it drifts), as JSON arrays in frame order. Nothing
+/// for the ideal rig, so that its recordings stay byte for byte as they were before the options existed
+/// ([`crate::truth::realism_from_truth`] reads missing keys as the ideal rig).
+fn realism_truth(world: &World, truth: &mut BTreeMap<String, String>) {
+    let r = &world.config.realism;
+    if r.is_ideal() {
+        return;
+    }
+    truth.insert("time_offset_ms".to_owned(), r.time_offset_ms.to_string());
+    truth.insert("time_jitter_ms".to_owned(), r.time_jitter_ms.to_string());
+    truth.insert("rolling_shutter_ms".to_owned(), r.rolling_shutter_ms.to_string());
+    truth.insert("reflectivity_coupling".to_owned(), r.reflectivity_coupling.to_string());
+    truth.insert("exposure_drift".to_owned(), r.exposure_drift.to_string());
+    truth.insert("seam_parallax_m".to_owned(), r.seam_parallax_m.to_string());
+    if r.seam_parallax_m > 0.0 {
+        truth.insert("stitch_radius_m".to_owned(), STITCH_RADIUS_M.to_string());
+    }
+    let frames = 0..world.frame_count();
+    if r.time_offset_ms != 0.0 || r.time_jitter_ms > 0.0 {
+        let errors: Vec<f64> = frames.clone().map(|k| 1e3 * world.camera_stamp_error_s(k)).collect();
+        truth.insert("camera_stamp_error_ms".to_owned(), serde_json::to_string(&errors).unwrap_or_default());
+    }
+    if let Some(exposure) = &world.exposure {
+        let stops: Vec<f64> = frames.map(|k| exposure.stops(world.exposure_time_s(k))).collect();
+        truth.insert("exposure_stops".to_owned(), serde_json::to_string(&stops).unwrap_or_default());
+    }
 }
 
 /// The `hpano.synth` record: the simulation options and a summary of the scene and the walk.

@@ -5,6 +5,8 @@ use humanoidpano::Isometry3;
 use recording::file::Recording;
 use recording::{Error, Result};
 
+use crate::world::Realism;
+
 /// Metadata record holding the true extrinsic (`pano_from_lidar`: `[qx, qy, qz, qw, tx, ty, tz]`).
 pub const TRUTH_METADATA: &str = "hpano.truth";
 
@@ -32,6 +34,34 @@ pub fn isometry_from_json(text: &str) -> Result<Isometry3> {
         return Err(bad());
     }
     Ok(Isometry3::new(q, glam::DVec3::new(tx, ty, tz)))
+}
+
+/// The rig's imperfections a synthetic recording's `hpano.truth` record states (the ideal rig's values for
+/// keys it lacks: recordings made before the options existed).
+pub fn realism_from_truth(truth: &std::collections::BTreeMap<String, String>) -> Result<Realism> {
+    let ideal = Realism::default();
+    let number = |key: &str, default: f64| -> Result<f64> {
+        truth.get(key).map_or(Ok(default), |v| {
+            v.parse()
+                .map_err(|_| Error::InvalidValue { what: format!("hpano.truth {key}"), value: v.clone() })
+        })
+    };
+    let exposure_drift = match truth.get("exposure_drift").map(String::as_str) {
+        None => ideal.exposure_drift,
+        Some("true") => true,
+        Some("false") => false,
+        Some(v) => {
+            return Err(Error::InvalidValue { what: "hpano.truth exposure_drift".into(), value: v.into() });
+        }
+    };
+    Ok(Realism {
+        time_offset_ms: number("time_offset_ms", ideal.time_offset_ms)?,
+        time_jitter_ms: number("time_jitter_ms", ideal.time_jitter_ms)?,
+        rolling_shutter_ms: number("rolling_shutter_ms", ideal.rolling_shutter_ms)?,
+        reflectivity_coupling: number("reflectivity_coupling", ideal.reflectivity_coupling)?,
+        exposure_drift,
+        seam_parallax_m: number("seam_parallax_m", ideal.seam_parallax_m)?,
+    })
 }
 
 /// The true `pano_from_lidar` a synthetic recording stores in its `hpano.truth` metadata, if any.

@@ -480,6 +480,7 @@ mod tests {
             drift_deg: 0.0,
             lidar_rate: 20_000,
             jpeg_quality: 85,
+            ..crate::synth::SynthArgs::defaults()
         })
         .unwrap();
         let mut h = open_and_wait_for(&path, "frame 1 /");

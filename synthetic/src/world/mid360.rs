@@ -1,5 +1,6 @@
 //! The Livox Mid-360 model: a non-repetitive four-line pattern over 360 x (-7, +52) deg, 200 000 points/s,
-//! range noise, reflectivity from material and per-point times (motion distortion). No file layouts.
+//! range noise, reflectivity from material ([`lidar_return`]) and per-point times (motion distortion). No file
+//! layouts.
 
 use glam::{DVec3, Vec3};
 use rand::Rng as _;
@@ -7,8 +8,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::raycast::Ray;
+use super::realism::lidar_return;
 use super::scene::Scene;
-use super::texture::luminance;
 use humanoidpano::{Isometry3, LidarPoint, LidarScan};
 
 /// Sensor parameters (defaults: the Mid-360 data sheet).
@@ -101,7 +102,9 @@ impl Mid360 {
 
     /// Fires `count` lasers from index `first` (pattern origin at `origin_ns`) into `scene`, the sensor
     /// moving as `odom_from_lidar(abs_ns)`; points are kept in the sensor frame of their own firing time,
-    /// as the hardware reports them (no de-skew). `rng` draws the noise.
+    /// as the hardware reports them (no de-skew). `rng` draws the noise. `coupling` is how much the
+    /// reflectivity follows the visible albedo ([`lidar_return`]; 1: the ideal world, no lost returns).
+    #[allow(clippy::too_many_arguments)]
     pub fn scan(
         &self,
         scene: &Scene,
@@ -110,16 +113,26 @@ impl Mid360 {
         count: u64,
         frame_id: &str,
         odom_from_lidar: &(dyn Fn(u64) -> Isometry3 + Sync),
+        coupling: f32,
         rng: &mut ChaCha8Rng,
     ) -> Mid360Scan {
         let stamp_ns = origin_ns + first * self.period_ns();
         // Noise is drawn in firing order before the parallel cast, so that output does not depend on threads.
-        let noise: Vec<(f32, f32)> =
-            (0..count).map(|_| (gaussian(rng), rng.random_range(-1.5f32..1.5))).collect();
+        // The draw deciding a lost return is made only when returns can be lost (the ideal world's streams
+        // stay as they were).
+        let decoupled = coupling < 1.0;
+        let noise: Vec<(f32, f32, f32)> = (0..count)
+            .map(|_| {
+                let (range, refl) = (gaussian(rng), rng.random_range(-1.5f32..1.5));
+                (range, refl, if decoupled { rng.random::<f32>() } else { 1.0 })
+            })
+            .collect();
+        // Reflectivity read off a decoupled surface is noisier (up to +-6 units at coupling 0).
+        let refl_noise_scale = 1.0 + 3.0 * (1.0 - coupling.clamp(0.0, 1.0));
         let points: Vec<Option<(LidarPoint, u8)>> = noise
             .par_iter()
             .enumerate()
-            .map(|(i, &(range_noise, refl_noise))| {
+            .map(|(i, &(range_noise, refl_noise, loss_draw))| {
                 let firing = self.firing(first + i as u64);
                 let abs_ns = origin_ns + firing.offset_ns;
                 let pose = odom_from_lidar(abs_ns);
@@ -132,9 +145,18 @@ impl Mid360 {
                 }
                 let measured = (range + self.range_noise_m * range_noise).max(self.range_min_m);
                 let texture = scene.albedo_at(&surface);
-                let m = surface.material;
-                let contrast = (luminance(texture) / luminance(m.albedo).max(0.05)).clamp(0.3, 1.5);
-                let reflectivity = (150.0 * m.reflectivity * contrast + refl_noise).round().clamp(0.0, 150.0);
+                let seen = lidar_return(
+                    surface.material,
+                    scene.material_index(&surface),
+                    texture,
+                    scene.face_plane(&surface),
+                    coupling,
+                );
+                if loss_draw < seen.loss {
+                    return None;
+                }
+                let reflectivity =
+                    (seen.reflectivity + refl_noise_scale * refl_noise).round().clamp(0.0, 150.0);
                 let point = LidarPoint {
                     position: self.quantise(firing.direction * measured),
                     intensity: reflectivity,
@@ -214,5 +236,38 @@ mod tests {
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean} var {var}");
+    }
+
+    #[test]
+    fn decoupled_reflectivity_loses_returns_on_glass_mirrors_and_black_walls_only() {
+        use crate::world::fixtures::box_room;
+        use crate::world::texture::{Material, Pattern};
+        let grey = Material::new(1, Vec3::splat(0.5), Pattern::Plain, 0.5);
+        let glass = Material::new(9, Vec3::splat(0.8), Pattern::Sky, 0.5);
+        let mirror = Material { mirror: 0.9, ..Material::new(16, Vec3::splat(0.6), Pattern::Plain, 0.5) };
+        let black = Material::new(8, Vec3::splat(0.02), Pattern::Plain, 0.1);
+        // +x glass, -x mirror, +y black, -y grey.
+        let scene = box_room(vec![grey, glass, mirror, black], 0, 0, [1, 2, 3, 0], vec![]);
+        let m = Mid360::default();
+        let pose = Isometry3::from_translation(DVec3::new(0.0, 0.0, 1.5));
+        let scan = |coupling: f32| {
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            m.scan(&scene, 0, 0, 20_000, "livox_frame", &|_| pose, coupling, &mut rng).scan.points
+        };
+        // Points on each wall (the sensor sits at the room's centre, walls 2 m away).
+        let walls = |points: &[LidarPoint]| {
+            let on = |f: &dyn Fn(Vec3) -> bool| points.iter().filter(|p| f(p.position)).count();
+            [
+                on(&|p| (p.x - 2.0).abs() < 0.1),
+                on(&|p| (p.x + 2.0).abs() < 0.1),
+                on(&|p| (p.y - 2.0).abs() < 0.1),
+                on(&|p| (p.y + 2.0).abs() < 0.1),
+            ]
+        };
+        let (ideal, real) = (walls(&scan(1.0)), walls(&scan(0.0)));
+        assert!(ideal.iter().all(|&n| n > 2000), "{ideal:?}");
+        let kept = |i: usize| real[i] as f64 / ideal[i] as f64;
+        assert!(kept(0) < 0.1 && kept(1) < 0.2 && kept(2) < 0.5, "kept {:?}", [kept(0), kept(1), kept(2)]);
+        assert!(kept(3) > 0.97, "the grey wall keeps its returns: {}", kept(3));
     }
 }

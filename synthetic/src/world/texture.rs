@@ -135,7 +135,7 @@ pub fn luminance(c: Vec3) -> f32 {
 }
 
 /// Integer hash to [0, 1).
-fn hash_u(seed: u32, k: u32) -> f32 {
+pub(crate) fn hash_u(seed: u32, k: u32) -> f32 {
     let mut h = seed.wrapping_mul(0x9E37_79B9) ^ k.wrapping_mul(0x85EB_CA6B);
     h ^= h >> 16;
     h = h.wrapping_mul(0x7FEB_352D);
@@ -169,7 +169,7 @@ fn value_noise(p: Vec2, seed: u32) -> f32 {
 }
 
 /// Two octaves of value noise in [0, 1].
-fn fbm(p: Vec2, seed: u32) -> f32 {
+pub(crate) fn fbm(p: Vec2, seed: u32) -> f32 {
     (2.0 * value_noise(p, seed) + value_noise(2.03 * p, seed + 1)) / 3.0
 }
 

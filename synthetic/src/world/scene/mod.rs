@@ -124,6 +124,17 @@ impl Scene {
         hit.material.albedo_at(plane, unit)
     }
 
+    /// Index of the material of the surface at a hit (into `materials`).
+    pub fn material_index(&self, hit: &SurfaceHit<'_>) -> u16 {
+        self.boxes.get(hit.hit.box_index as usize).map_or(0, |b| b.material)
+    }
+
+    /// The hit point on its face's plane, metres (the coordinates textures are evaluated in).
+    pub fn face_plane(&self, hit: &SurfaceHit<'_>) -> Vec2 {
+        let (a, b) = face_axes(hit.hit.normal);
+        Vec2::new(hit.hit.point[a], hit.hit.point[b])
+    }
+
     /// The room whose cell contains `p` (first match on shared edges).
     pub fn room_at(&self, p: Vec2) -> Option<usize> {
         self.rooms.iter().position(|r| r.rect.contains(p))
