@@ -15,7 +15,7 @@ use rand::{Rng as _, SeedableRng as _};
 use recording::file::Recording;
 use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
 use synthetic::calib_scenario::miscalibrate;
-use synthetic::{RecordOptions, SynthConfig, World, record, truth_pano_from_lidar};
+use synthetic::{Realism, RecordOptions, SynthConfig, World, record, truth_pano_from_lidar};
 
 /// Writes a short synthetic walk whose recorded extrinsic is exactly `rotation_deg` / `translation_m` off.
 fn miscalibrated_recording(
@@ -26,7 +26,20 @@ fn miscalibrated_recording(
     rotation_deg: f64,
     translation_m: f64,
 ) -> Result<Isometry3> {
-    let world = World::new(SynthConfig { seed, duration_s: seconds, ..Default::default() })?;
+    imperfect_recording(path, seed, seconds, width, rotation_deg, translation_m, Realism::default())
+}
+
+/// [`miscalibrated_recording`] of a rig with the imperfections `realism`.
+fn imperfect_recording(
+    path: &Path,
+    seed: u64,
+    seconds: f64,
+    width: u32,
+    rotation_deg: f64,
+    translation_m: f64,
+    realism: Realism,
+) -> Result<Isometry3> {
+    let world = World::new(SynthConfig { seed, duration_s: seconds, realism, ..Default::default() })?;
     let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
     let recorded = miscalibrate(&truth, seed, rotation_deg, translation_m);
     let options = RecordOptions {
@@ -76,6 +89,7 @@ fn refinement_recovers_the_truth_of_miscalibrated_synth_recordings() -> Result<(
             &o.tf,
             &indices,
             &o.recorded,
+            0.0,
             &RefineOptions::default(),
             "odom",
             &mut |pass, p| {
@@ -97,6 +111,62 @@ fn refinement_recovers_the_truth_of_miscalibrated_synth_recordings() -> Result<(
         assert!(
             result.curve.windows(2).all(|w| w[0].level != w[1].level || w[1].best_cost <= w[0].best_cost)
         );
+    }
+    eprintln!("{}", report.join("\n"));
+    Ok(())
+}
+
+/// The camera's time offset estimated with the extrinsic, on a walk whose camera stamps run 35 ms late
+/// (1 deg and 3 cm off at the start): within 2 ms, 0.1 deg and 1 cm of the truth, while the extrinsic alone,
+/// with the offset taken as 0, ends farther off. The `--realistic` world is reported, not asserted
+/// (issue 18 is open for it).
+#[test]
+fn spatiotemporal_refinement_recovers_the_camera_time_offset() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let mut report = Vec::new();
+    let late = Realism { time_offset_ms: 35.0, ..Realism::default() };
+    for (name, realism, estimate) in [
+        ("late camera", late, true),
+        ("late camera, offset fixed at 0", late, false),
+        ("realistic", Realism::REALISTIC, true),
+    ] {
+        let path = dir.path().join(format!("{}.mcap", report.len()));
+        let truth = imperfect_recording(&path, 1, 2.0, 1024, 1.0, 0.03, realism)?;
+        let o = open(&path)?;
+        let indices = evenly_spaced(o.index.len(), 10);
+        let options = RefineOptions {
+            time_offset: estimate,
+            readout_s: o.rec.camera_readout_s().unwrap_or(0.0),
+            ..RefineOptions::default()
+        };
+        let started = Instant::now();
+        let (result, _) = refine_recording(
+            &o.rec,
+            &o.index,
+            &o.tf,
+            &indices,
+            &o.recorded,
+            0.0,
+            &options,
+            "odom",
+            &mut |_, _| true,
+        )?;
+        let (deg, m) = error_deg_m(&result.pano_from_lidar, &truth);
+        let dt_ms = result.time_offset_s * 1e3 - realism.time_offset_ms;
+        report.push(format!(
+            "{name}: {deg:.3} deg {:.2} cm, time offset {:.2} ms ({dt_ms:+.2} ms), {:.1} s",
+            m * 100.0,
+            result.time_offset_s * 1e3,
+            started.elapsed().as_secs_f64()
+        ));
+        match (realism == late, estimate) {
+            (true, true) => assert!(dt_ms.abs() <= 2.0 && deg <= 0.1 && m <= 0.01, "{}", report.join("\n")),
+            (true, false) => {
+                assert_eq!(result.time_offset_s, 0.0, "a fixed offset stays");
+                assert!(deg > 0.1 || m > 0.01, "{}", report.join("\n"));
+            }
+            _ => assert!(result.final_terms.nid < result.initial_terms.nid),
+        }
     }
     eprintln!("{}", report.join("\n"));
     Ok(())

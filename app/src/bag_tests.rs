@@ -213,6 +213,8 @@ fn calib_args(file: &Path, out: &Path, write_mcap: Option<PathBuf>) -> crate::ca
         write_urdf: Some(out.join("calib.urdf")),
         write_mcap,
         odom_frame: pipeline::calib::ODOM_FRAME.into(),
+        fixed_time_offset: false,
+        time_offset_ms: None,
     }
 }
 

@@ -48,16 +48,30 @@ pub struct CalibArgs {
     /// Fixed frame of the robot's motion in /tf, used to de-skew scans.
     #[arg(long, default_value = pipeline::calib::ODOM_FRAME)]
     pub odom_frame: String,
+    /// Keep the camera time offset (camera stamp minus true mid-exposure) fixed instead of estimating it
+    /// with the extrinsic.
+    #[arg(long)]
+    pub fixed_time_offset: bool,
+    /// The camera time offset to start from (or to keep, with --fixed-time-offset), ms; default: the
+    /// --init JSON's `time_offset_ms`, else 0.
+    #[arg(long, allow_hyphen_values = true)]
+    pub time_offset_ms: Option<f64>,
 }
 
 fn run_refinement(
     source: &Source,
     indices: &[usize],
     init: &Isometry3,
+    init_time_offset_s: f64,
     args: &CalibArgs,
 ) -> anyhow::Result<(RefineResult, usize)> {
-    let options =
-        RefineOptions { max_width: args.max_width, translation: !args.rotation_only, ..Default::default() };
+    let options = RefineOptions {
+        max_width: args.max_width,
+        translation: !args.rotation_only,
+        time_offset: !args.fixed_time_offset,
+        readout_s: source.recording.camera_readout_s().unwrap_or(0.0),
+        ..Default::default()
+    };
     let bar = crate::progress::bar(1, "calib");
     let result = refine_recording(
         &source.recording,
@@ -65,6 +79,7 @@ fn run_refinement(
         &source.tf,
         indices,
         init,
+        init_time_offset_s,
         &options,
         &args.odom_frame,
         &mut |pass, p| {
@@ -110,18 +125,30 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     let indices = evenly_spaced(source.frames.len(), args.frames);
     let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
         recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
+    if let Some(ms) = args.time_offset_ms
+        && !(ms.is_finite() && ms.abs() <= 1000.0)
+    {
+        bail!("--time-offset-ms {ms}: must be within -1000..=1000");
+    }
+    let mut init_time_offset_ms = args.time_offset_ms;
     let init = match &args.init {
         Some(path) => {
             let text =
                 std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            files::from_json(&text).with_context(|| format!("parsing {}", path.display()))?.parent_from_child
+            let parsed = || format!("parsing {}", path.display());
+            if init_time_offset_ms.is_none() {
+                init_time_offset_ms = files::time_offset_ms_from_json(&text).with_context(parsed)?;
+            }
+            files::from_json(&text).with_context(parsed)?.parent_from_child
         }
         None => recorded.with_context(|| {
             format!("no {pano_frame}_from_{lidar_frame} in /tf_static (give --init calib.json)")
         })?,
     };
     let started = Instant::now();
-    let (result, evaluations) = run_refinement(&source, &indices, &init, &args)?;
+    let init_time_offset_s = init_time_offset_ms.unwrap_or(0.0) * 1e-3;
+    let (result, evaluations) = run_refinement(&source, &indices, &init, init_time_offset_s, &args)?;
+    let time_offset_ms = result.time_offset_s * 1e3;
     let seconds = started.elapsed().as_secs_f64();
     let estimate = result.pano_from_lidar;
     let extrinsic = Extrinsic {
@@ -130,16 +157,32 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         parent_from_child: estimate,
     };
     let truth = truth_pano_from_lidar(&source.recording).transpose().context("reading hpano.truth")?;
+    let true_time_offset_ms = source
+        .recording
+        .metadata_named(synthetic::truth::TRUTH_METADATA)
+        .map(|m| synthetic::truth::realism_from_truth(m).map(|r| r.time_offset_ms))
+        .transpose()
+        .context("reading hpano.truth")?;
     let truth_errors = truth.map(|t| {
         let (d0, m0) = error_deg_m(&init, &t);
         let (d1, m1) = error_deg_m(&estimate, &t);
-        json!({"initial_deg": d0, "initial_m": m0, "final_deg": d1, "final_m": m1, "truth": pose_json(&t)})
+        let mut e =
+            json!({"initial_deg": d0, "initial_m": m0, "final_deg": d1, "final_m": m1, "truth": pose_json(&t)});
+        if let Some(true_ms) = true_time_offset_ms {
+            e["time_offset_ms"] = json!(true_ms);
+            e["time_offset_error_ms"] = json!(time_offset_ms - true_ms);
+        }
+        e
     });
     let extra = json!({
         "method": "hpano calib: NID(image grey, LiDAR intensity), hidden points culled, coarse-to-fine Nelder-Mead",
         "source": args.file.display().to_string(),
         "frames_used": indices.len(),
         "initial_pano_from_lidar": pose_json(&init),
+        "time_offset_ms": time_offset_ms,
+        "initial_time_offset_ms": result.initial_time_offset_s * 1e3,
+        "time_offset_estimated": !args.fixed_time_offset,
+        "time_offset_convention": "camera stamp minus the true mid-exposure time",
         "cost": {
             "initial_nid": result.initial_terms.nid, "final_nid": result.final_terms.nid,
             "initial_edge": result.initial_terms.edge, "final_edge": result.final_terms.edge,
@@ -187,6 +230,8 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
         t.z
     );
     println!("  moved {dd:.3} deg, {:.2} cm from the start", dm * 100.0);
+    let how = if args.fixed_time_offset { "kept" } else { "estimated" };
+    println!("  camera time offset {time_offset_ms:.2} ms ({how}; stamp minus true mid-exposure)");
     println!("  NID {:.4} -> {:.4}", result.initial_terms.nid, result.final_terms.nid);
     if let Some(e) = truth_errors {
         println!(
@@ -196,6 +241,9 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             e["final_deg"].as_f64().unwrap_or(f64::NAN),
             100.0 * e["final_m"].as_f64().unwrap_or(f64::NAN)
         );
+        if let Some(err) = e.get("time_offset_error_ms").and_then(serde_json::Value::as_f64) {
+            println!("  time offset vs hpano.truth: {err:+.2} ms");
+        }
     }
     println!("  {}", files::to_static_transform_publisher(&extrinsic));
     Ok(())

@@ -24,11 +24,8 @@ pub const BEV_GT_TOPIC: &str = "/humanoidpano/bev/gt";
 pub const TRUTH_TF_TOPIC: &str = "/synth/truth/tf";
 /// Metadata record with the simulation options.
 pub const SYNTH_METADATA: &str = "hpano.synth";
-/// Metadata record with what the camera's data sheet says (not truth: calibration may read it). Written when
-/// the camera has a rolling shutter: `rolling_shutter_readout_ms`, top row to bottom row.
-pub const CAMERA_METADATA: &str = "hpano.camera";
-/// Key of the readout time in [`CAMERA_METADATA`].
-pub const READOUT_MS_KEY: &str = "rolling_shutter_readout_ms";
+/// The camera's data-sheet record, written when the camera has a rolling shutter (its readout time).
+pub use recording::file::{CAMERA_METADATA, READOUT_MS_KEY};
 
 /// Largest panorama width `record` accepts (a typical GPU texture limit).
 pub const MAX_PANO_WIDTH: u32 = 8192;

@@ -193,6 +193,7 @@ fn refine(
         &shared.tf,
         &indices,
         init,
+        0.0,
         &options,
         ODOM_FRAME,
         &mut |pass, p| {

@@ -164,19 +164,54 @@ impl GreyImage {
     }
 }
 
-/// One panorama and the LiDAR points captured with it, expressed in the LiDAR frame at the panorama's
-/// capture time (de-skewed by the caller).
+/// How the LiDAR moved at one instant, in its own frame then: metres and radians per second.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Motion {
+    pub linear: Vec3,
+    pub angular: Vec3,
+}
+
+impl Motion {
+    /// Where a point fixed in the world, at `p` in the LiDAR frame at that instant, lies in the LiDAR frame
+    /// `dt_s` seconds later (first order: exact enough for the few tens of ms calibration moves it).
+    #[inline]
+    pub fn moved(&self, p: Vec3, dt_s: f32) -> Vec3 {
+        p - dt_s * (self.linear + self.angular.cross(p))
+    }
+}
+
+/// One panorama and the LiDAR points captured with it, expressed in the LiDAR frame at one instant: the
+/// panorama's stamp minus `reference_offset_s` (de-skewed by the caller; 0 without a time-offset estimate).
+/// With the LiDAR's `motion` at that instant the cost can move the points to another camera time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CalibFrame {
     pub stamp_ns: u64,
     pub grey: GreyImage,
     pub points: Vec<LidarPoint>,
+    /// The camera time offset (stamp minus true mid-exposure) the points were de-skewed for, seconds.
+    pub reference_offset_s: f64,
+    /// The LiDAR's motion at the points' instant (`None`: the time offset cannot be estimated).
+    pub motion: Option<Motion>,
 }
 
 impl CalibFrame {
+    /// A frame whose points are expressed at the panorama stamp, without motion.
     pub fn new(stamp_ns: u64, rgb: &RgbImage, points: Vec<LidarPoint>) -> Self {
-        Self { stamp_ns, grey: GreyImage::from_rgb(rgb), points }
+        Self { stamp_ns, grey: GreyImage::from_rgb(rgb), points, reference_offset_s: 0.0, motion: None }
     }
+
+    /// The frame with its points' instant (`stamp - reference_offset_s`) and the LiDAR's motion then.
+    pub fn with_motion(self, reference_offset_s: f64, motion: Motion) -> Self {
+        Self { reference_offset_s, motion: Some(motion), ..self }
+    }
+}
+
+/// When the camera saw what it saw: the time offset (camera stamp minus the true mid-exposure time) and the
+/// rolling-shutter readout (top row to bottom row), seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CameraTiming {
+    pub offset_s: f64,
+    pub readout_s: f64,
 }
 
 /// Camera-side projection of one LiDAR-frame point: (u, v, range) in an equirect of `w` x `h`.
@@ -277,6 +312,8 @@ struct PreparedFrame {
     intensity_bins: Vec<u8>,
     /// Indices into `positions` of the depth-edge points.
     edge_points: Vec<u32>,
+    reference_offset_s: f32,
+    motion: Option<Motion>,
 }
 
 /// How the alignment cost is built.
@@ -410,6 +447,8 @@ impl AlignmentCost {
                     positions,
                     intensity_bins,
                     edge_points,
+                    reference_offset_s: frame.reference_offset_s as f32,
+                    motion: frame.motion,
                 }
             })
             .collect();
@@ -439,19 +478,32 @@ impl AlignmentCost {
         self.frames.iter().map(|f| f.edge_points.len()).sum()
     }
 
-    /// The scalar cost `nid + edge_weight * edge` minimised by the refinement.
+    /// The scalar cost `nid + edge_weight * edge` minimised by the refinement, each frame's points where
+    /// they were de-skewed to.
     pub fn cost(&self, pano_from_lidar: &Isometry3) -> f64 {
         let terms = self.terms(pano_from_lidar);
         terms.nid + self.options.edge_weight * terms.edge
     }
 
+    /// [`AlignmentCost::cost`] with the camera's timing: every point moved (with its frame's motion) to when
+    /// the camera saw it. Frames without motion keep their points.
+    pub fn cost_timed(&self, pano_from_lidar: &Isometry3, timing: Option<&CameraTiming>) -> f64 {
+        let terms = self.terms_timed(pano_from_lidar, timing);
+        terms.nid + self.options.edge_weight * terms.edge
+    }
+
     /// Both terms over all frames (one joint histogram for all of them).
     pub fn terms(&self, pano_from_lidar: &Isometry3) -> CostTerms {
+        self.terms_timed(pano_from_lidar, None)
+    }
+
+    /// [`AlignmentCost::terms`] with the camera's timing (see [`AlignmentCost::cost_timed`]).
+    pub fn terms_timed(&self, pano_from_lidar: &Isometry3, timing: Option<&CameraTiming>) -> CostTerms {
         let bins = self.options.bins;
         let (hist, edge_sum, edge_n) = self
             .frames
             .par_iter()
-            .map(|f| frame_statistics(f, pano_from_lidar, bins, self.options.edge_weight > 0.0))
+            .map(|f| frame_statistics(f, pano_from_lidar, timing, bins, self.options.edge_weight > 0.0))
             .reduce(
                 || (vec![0.0; bins * bins], 0.0, 0usize),
                 |(mut h, s, n), (h2, s2, n2)| {
@@ -473,7 +525,7 @@ impl AlignmentCost {
         self.frames
             .par_iter()
             .map(|f| {
-                let (hist, s, n) = frame_statistics(f, pano_from_lidar, bins, true);
+                let (hist, s, n) = frame_statistics(f, pano_from_lidar, None, bins, true);
                 CostTerms {
                     nid: nid(&hist, bins),
                     edge: if n > 0 { 1.0 - s / n as f64 } else { 1.0 },
@@ -484,19 +536,52 @@ impl AlignmentCost {
     }
 }
 
+/// Where the camera saw point `p` of `frame`: `p` moved by the frame's motion from its instant to the
+/// exposure of the row it lands in (projected once to find the row, then again after the move).
+#[inline(always)]
+fn project_timed(
+    frame: &PreparedFrame,
+    motion: &Motion,
+    timing: (f32, f32),
+    m: &Mat3,
+    t: Vec3,
+    p: Vec3,
+    w: f32,
+    h: f32,
+) -> (f32, f32, f32) {
+    let (offset_s, readout_s) = timing;
+    let base_dt = frame.reference_offset_s - offset_s;
+    let first = motion.moved(p, base_dt);
+    if readout_s == 0.0 {
+        return project(m, t, first, w, h);
+    }
+    let (_, v, _) = project(m, t, first, w, h);
+    let row_dt = readout_s * ((v / h).clamp(0.0, 1.0) - 0.5);
+    project(m, t, motion.moved(p, base_dt + row_dt), w, h)
+}
+
 /// Joint histogram (LiDAR intensity bin x image grey, soft-binned) and the edge sum of one frame.
 fn frame_statistics(
     frame: &PreparedFrame,
     pano_from_lidar: &Isometry3,
+    timing: Option<&CameraTiming>,
     bins: usize,
     with_edges: bool,
 ) -> (Vec<f64>, f64, usize) {
     let (m, t) = split(pano_from_lidar);
     let (w, h) = (frame.grey.width as f32, frame.grey.height as f32);
+    let timed = match (frame.motion, timing) {
+        (Some(motion), Some(timing)) => Some((motion, (timing.offset_s as f32, timing.readout_s as f32))),
+        _ => None,
+    };
+    let at = |p: Vec3| match &timed {
+        Some((motion, timing)) => project_timed(frame, motion, *timing, &m, t, p, w, h),
+        None => project(&m, t, p, w, h),
+    };
     let mut hist = vec![0.0f32; bins * bins];
     let top = (bins - 1) as f32;
     for (p, &ib) in frame.positions.iter().zip(&frame.intensity_bins) {
-        let (u, v, _) = project(&m, t, *p, w, h);
+        let (u, v, _) = at(*p);
         let g = frame.grey.sample(u, v).clamp(0.0, 1.0) * top;
         let g0 = (g as usize).min(bins - 2);
         let f = g - g0 as f32;
@@ -510,7 +595,7 @@ fn frame_statistics(
     if with_edges {
         for &k in &frame.edge_points {
             if let Some(p) = frame.positions.get(k as usize) {
-                let (u, v, _) = project(&m, t, *p, w, h);
+                let (u, v, _) = at(*p);
                 edge_sum += frame.edges.sample(u, v) as f64;
             }
         }
@@ -598,6 +683,8 @@ mod tests {
             stamp_ns: 0,
             grey: GreyImage::from_raw(8, 4, vec![0.5; 32]).unwrap(),
             points: vec![LidarPoint { position: Vec3::new(100.0, 0.0, 0.0), ..Default::default() }],
+            reference_offset_s: 0.0,
+            motion: None,
         };
         let id = Isometry3::IDENTITY;
         assert!(matches!(

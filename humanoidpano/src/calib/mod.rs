@@ -14,7 +14,7 @@ use glam::{DQuat, DVec3};
 
 use crate::Isometry3;
 
-pub use cost::{CalibFrame, GreyImage};
+pub use cost::{CalibFrame, CameraTiming, GreyImage, Motion};
 pub use refine::{RefineOptions, RefineProgress, RefineResult, refine};
 
 pub use crate::error::{Error, Result};

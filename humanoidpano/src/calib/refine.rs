@@ -1,9 +1,10 @@
 //! Automatic refinement of `pano_from_lidar` over many frames: coarse-to-fine over the image pyramid,
-//! Nelder-Mead on the NID + depth-edge cost, with progress reports and the cost curve. No I/O, no UI.
+//! Nelder-Mead on the NID + depth-edge cost over the extrinsic and (optionally) the camera time offset, with
+//! progress reports and the cost curve. No I/O, no UI.
 
 use serde::{Deserialize, Serialize};
 
-use super::cost::{AlignmentCost, CostOptions, CostTerms};
+use super::cost::{AlignmentCost, CameraTiming, CostOptions, CostTerms};
 use super::optimise::{NelderMeadOptions, nelder_mead};
 use super::{CalibFrame, Error, Result, perturb};
 use crate::Isometry3;
@@ -26,6 +27,13 @@ pub struct RefineOptions {
     pub translation: bool,
     /// Nelder-Mead restarts per level.
     pub restarts: usize,
+    /// Estimate the camera time offset too (frames without motion keep their points wherever it goes). The
+    /// search starts at the offset the frames were de-skewed for (`CalibFrame::reference_offset_s`).
+    pub time_offset: bool,
+    /// Initial simplex step of the time offset at the coarsest level, seconds (halved at every finer level).
+    pub time_step_s: f64,
+    /// Rolling-shutter readout, top row to bottom row, seconds (0: global shutter).
+    pub readout_s: f64,
 }
 
 impl Default for RefineOptions {
@@ -39,6 +47,9 @@ impl Default for RefineOptions {
             translation_step_m: 0.04,
             translation: true,
             restarts: 2,
+            time_offset: false,
+            time_step_s: 0.01,
+            readout_s: 0.0,
         }
     }
 }
@@ -56,6 +67,7 @@ pub struct RefineProgress {
     pub evaluation_budget: usize,
     pub best_cost: f64,
     pub best: Isometry3,
+    pub best_time_offset_s: f64,
 }
 
 /// One point of the cost curve: the best cost after an evaluation.
@@ -82,6 +94,9 @@ pub struct LevelSummary {
 pub struct RefineResult {
     pub initial: Isometry3,
     pub pano_from_lidar: Isometry3,
+    /// The camera time offset at the start (the frames' de-skew offset) and at the end, seconds.
+    pub initial_time_offset_s: f64,
+    pub time_offset_s: f64,
     /// Terms at the finest level, before and after.
     pub initial_terms: CostTerms,
     pub final_terms: CostTerms,
@@ -122,9 +137,26 @@ pub fn refine(
             reason: "steps must be positive",
         });
     }
+    if options.time_offset && !(options.time_step_s > 0.0) {
+        return Err(Error::InvalidOption {
+            name: "time_step_s",
+            value: options.time_step_s.to_string(),
+            reason: "steps must be positive",
+        });
+    }
+    if !(options.readout_s >= 0.0 && options.readout_s.is_finite()) {
+        return Err(Error::InvalidOption {
+            name: "readout_s",
+            value: options.readout_s.to_string(),
+            reason: "must be finite and at least 0",
+        });
+    }
     let widths = level_widths(first.grey.width, options.coarsest_width, options.max_width);
     let budget = widths.len() * options.evaluations_per_level;
+    let initial_offset = first.reference_offset_s;
+    let timing_at = |offset_s: f64| CameraTiming { offset_s, readout_s: options.readout_s };
     let mut estimate = *init;
+    let mut offset = initial_offset;
     let mut curve = Vec::new();
     let mut summaries = Vec::new();
     let mut evaluations = 0usize;
@@ -139,18 +171,24 @@ pub fn refine(
         if options.translation {
             steps.extend([translation_step; 3]);
         }
-        let base = estimate;
+        let pose_dims = steps.len();
+        if options.time_offset {
+            steps.push(options.time_step_s * 0.5f64.powi(level as i32));
+        }
+        let (base, base_offset) = (estimate, offset);
         let to_iso = |x: &[f64]| {
             let mut d = [0.0; 6];
-            d[..x.len()].copy_from_slice(x);
+            d[..pose_dims].copy_from_slice(&x[..pose_dims]);
             perturb(&base, &d)
         };
-        let cost_start = cost.cost(&base);
+        let to_offset = |x: &[f64]| base_offset + x.get(pose_dims).copied().unwrap_or(0.0);
+        let cost_start = cost.cost_timed(&base, Some(&timing_at(base_offset)));
         if level + 1 == widths.len() {
             finest_cost = Some(cost.clone());
         }
         let mut best_here = f64::INFINITY;
         let mut best_iso = base;
+        let mut best_offset = base_offset;
         let nm = NelderMeadOptions {
             max_evaluations: options.evaluations_per_level,
             cost_tolerance: 1e-9,
@@ -159,12 +197,13 @@ pub fn refine(
         };
         let minimum = nelder_mead(
             |x| {
-                let iso = to_iso(x);
-                let c = cost.cost(&iso);
+                let (iso, time_offset) = (to_iso(x), to_offset(x));
+                let c = cost.cost_timed(&iso, Some(&timing_at(time_offset)));
                 evaluations += 1;
                 if c < best_here {
                     best_here = c;
                     best_iso = iso;
+                    best_offset = time_offset;
                 }
                 curve.push(CostSample { evaluation: evaluations, level, best_cost: best_here });
                 let report = RefineProgress {
@@ -175,6 +214,7 @@ pub fn refine(
                     evaluation_budget: budget,
                     best_cost: best_here,
                     best: best_iso,
+                    best_time_offset_s: best_offset,
                 };
                 if progress(&report) {
                     Some(c)
@@ -189,6 +229,7 @@ pub fn refine(
         );
         if minimum.cost < cost_start {
             estimate = to_iso(&minimum.x);
+            offset = to_offset(&minimum.x);
         }
         summaries.push(LevelSummary {
             width,
@@ -209,8 +250,10 @@ pub fn refine(
     Ok(RefineResult {
         initial: *init,
         pano_from_lidar: estimate,
-        initial_terms: finest.terms(init),
-        final_terms: finest.terms(&estimate),
+        initial_time_offset_s: initial_offset,
+        time_offset_s: offset,
+        initial_terms: finest.terms_timed(init, Some(&timing_at(initial_offset))),
+        final_terms: finest.terms_timed(&estimate, Some(&timing_at(offset))),
         levels: summaries,
         curve,
         evaluations,

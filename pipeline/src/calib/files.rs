@@ -142,6 +142,20 @@ pub fn from_json(text: &str) -> Result<Extrinsic> {
     Ok(Extrinsic { parent_frame, child_frame, parent_from_child })
 }
 
+/// The camera time offset (stamp minus true mid-exposure, milliseconds) a calibration JSON of ours states
+/// (`time_offset_ms`), if any; an error when it is there but not a finite number.
+pub fn time_offset_ms_from_json(text: &str) -> Result<Option<f64>> {
+    const F: &str = "calibration JSON";
+    let doc: Value = serde_json::from_str(text).map_err(|e| parse_error(F, e.to_string()))?;
+    match doc.get("time_offset_ms") {
+        None | Some(Value::Null) => Ok(None),
+        Some(v) => match v.as_f64() {
+            Some(ms) if ms.is_finite() => Ok(Some(ms)),
+            _ => Err(parse_error(F, format!("time_offset_ms {v} is not a finite number"))),
+        },
+    }
+}
+
 /// A URDF fixed joint placing the LiDAR link in the camera link.
 pub fn to_urdf_joint(extrinsic: &Extrinsic) -> String {
     let e = &extrinsic.parent_from_child;

@@ -10,7 +10,10 @@ pub mod refine;
 pub use correct::{CALIB_METADATA, TfCorrection, plan_correction, write_corrected_copy};
 pub use drift::{DriftOptions, DriftStep, drift_over_recording};
 pub use files::Extrinsic;
-pub use frames::{RecordedExtrinsic, evenly_spaced, load_calib_frames, recorded_extrinsic};
+pub use frames::{
+    RecordedExtrinsic, evenly_spaced, lidar_motion, load_calib_frames, load_calib_frames_at,
+    recorded_extrinsic, shifted_ns,
+};
 pub use refine::refine_recording;
 
 /// Fixed frame of the robot's motion in `/tf` that scans are de-skewed in, unless told otherwise.

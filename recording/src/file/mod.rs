@@ -149,6 +149,12 @@ impl std::fmt::Debug for Recording {
     }
 }
 
+/// Metadata record with what the camera's data sheet says (ours; `conventions.md` names none). Not truth:
+/// calibration reads it.
+pub const CAMERA_METADATA: &str = "hpano.camera";
+/// Key of the rolling-shutter readout in [`CAMERA_METADATA`], milliseconds, top row to bottom row.
+pub const READOUT_MS_KEY: &str = "rolling_shutter_readout_ms";
+
 impl Recording {
     /// Opens and indexes a file (memory-mapped, read-only) or a rosbag2 bag folder (`metadata.yaml` and its
     /// MCAP files, as one timeline), recovering what it can of damaged ones.
@@ -340,6 +346,13 @@ impl Recording {
     /// The metadata record named `name`.
     pub fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
         self.metadata.iter().find(|m| m.name == name).map(|m| &m.metadata)
+    }
+
+    /// The camera's rolling-shutter readout (top row to bottom row, seconds) its [`CAMERA_METADATA`] record
+    /// states; `None` without one or when the value is not a finite number of at least 0 ms.
+    pub fn camera_readout_s(&self) -> Option<f64> {
+        let ms: f64 = self.metadata_named(CAMERA_METADATA)?.get(READOUT_MS_KEY)?.parse().ok()?;
+        (ms.is_finite() && ms >= 0.0).then_some(ms * 1e-3)
     }
 
     /// Attachment records, in file order.

@@ -172,7 +172,13 @@ fn range_scale(points: &[OverlayPoint], settings: &CalibSettings) -> ((f32, f32)
 pub fn frame_terms(frame: &ViewFrame, pano_from_lidar: &Isometry3) -> Option<CostTerms> {
     let scan = frame.frame.scan.as_ref()?;
     let grey = grey_image(frame.pano_image.as_deref()?, LIVE_SCORE_WIDTH * 2)?;
-    let calib = CalibFrame { stamp_ns: frame.frame.stamp_ns, grey, points: scan.points.clone() };
+    let calib = CalibFrame {
+        stamp_ns: frame.frame.stamp_ns,
+        grey,
+        points: scan.points.clone(),
+        reference_offset_s: 0.0,
+        motion: None,
+    };
     let cost = AlignmentCost::new(
         std::slice::from_ref(&calib),
         pano_from_lidar,
