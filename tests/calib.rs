@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context as _, Result};
 use humanoidpano::Isometry3;
+use humanoidpano::calib::confidence::WeakReason;
 use humanoidpano::calib::pairs::{PairSolveOptions, PointPair, solve_pairs};
 use humanoidpano::calib::{RefineOptions, error_deg_m};
 use pipeline::calib::files::{self, Extrinsic};
@@ -172,6 +173,104 @@ fn spatiotemporal_refinement_recovers_the_camera_time_offset() -> Result<()> {
     Ok(())
 }
 
+/// Refines `path`'s recorded extrinsic over 10 frames with the time offset (from 0), the readout as recorded.
+fn refine_timed(path: &Path) -> Result<humanoidpano::calib::RefineResult> {
+    let o = open(path)?;
+    let indices = evenly_spaced(o.index.len(), 10);
+    let options = RefineOptions {
+        time_offset: true,
+        readout_s: o.rec.camera_readout_s().unwrap_or(0.0),
+        ..RefineOptions::default()
+    };
+    let (result, _) = refine_recording(
+        &o.rec,
+        &o.index,
+        &o.tf,
+        &indices,
+        &o.recorded,
+        0.0,
+        &options,
+        "odom",
+        &mut |_, _| true,
+    )?;
+    Ok(result)
+}
+
+/// Records `world` with the extrinsic `recorded` on /tf_static (1024-wide panoramas).
+fn record_with(world: &World, path: &Path, recorded: &Isometry3) -> Result<()> {
+    let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
+    let options = RecordOptions {
+        pano_width: 1024,
+        miscalibration: Some(*recorded * truth.inverse()),
+        ..RecordOptions::default()
+    };
+    record(world, path, &options, &mut |_| {})?;
+    Ok(())
+}
+
+/// The verdict says "weak" for a robot standing still (the time offset moves no point: it gets no
+/// uncertainty bound) and for a start turned 90 deg about the vertical (a local minimum that a start
+/// elsewhere beats); a late camera on a walk is trustworthy, and its uncertainty covers the true error of
+/// every parameter (within 3 sigma).
+#[test]
+fn the_verdict_is_weak_without_motion_or_far_from_the_basin() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let late = Realism { time_offset_ms: 35.0, ..Realism::default() };
+    let mut report = Vec::new();
+
+    // A walk: trustworthy, and the sigmas cover the errors.
+    let path = dir.path().join("walk.mcap");
+    let truth = imperfect_recording(&path, 1, 2.0, 1024, 1.0, 0.03, late)?;
+    let result = refine_timed(&path)?;
+    let a = result.assessment.clone().context("assessed")?;
+    let u = a.uncertainty.context("uncertainty")?;
+    let e = humanoidpano::calib::delta_between(&truth, &result.pano_from_lidar);
+    let dt = result.time_offset_s - 0.035;
+    report.push(format!("walk: {a:?}, error {e:?}, {:+.2} ms", dt * 1e3));
+    assert!(a.trustworthy(), "{}", report.join("\n"));
+    let t = u.translation_m.context("translation sigma")?;
+    let sigmas = [u.rotation_deg.map(f64::to_radians), t].concat();
+    for (k, (err, sigma)) in e.iter().zip(&sigmas).enumerate() {
+        assert!(err.abs() <= 3.0 * sigma, "parameter {k}: {err} vs sigma {sigma}\n{}", report.join("\n"));
+    }
+    let st = u.time_offset_s.context("time sigma")?;
+    assert!(st.is_finite() && dt.abs() <= 3.0 * st, "{}", report.join("\n"));
+
+    // Standing still: the time offset is unobservable.
+    let path = dir.path().join("still.mcap");
+    let mut world =
+        World::new(SynthConfig { seed: 1, duration_s: 1.0, realism: late, ..Default::default() })?;
+    world.walk.speed_mps = 0.0;
+    world.walk.gait.step_hz = 0.0;
+    let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
+    record_with(&world, &path, &miscalibrate(&truth, 1, 1.0, 0.03))?;
+    let result = refine_timed(&path)?;
+    let a = result.assessment.clone().context("assessed")?;
+    report.push(format!("standing still: {a:?}"));
+    assert!(
+        a.reasons.iter().any(|r| matches!(r, WeakReason::TooLittleMotion { .. })),
+        "{}",
+        report.join("\n")
+    );
+    let st = a.uncertainty.and_then(|u| u.time_offset_s);
+    assert!(st.is_some_and(f64::is_infinite), "{}", report.join("\n"));
+
+    // Turned 90 deg about the vertical: the refinement ends in a local minimum, and says so.
+    let path = dir.path().join("far.mcap");
+    let world = World::new(SynthConfig { seed: 3, duration_s: 1.2, realism: late, ..Default::default() })?;
+    let truth = world.pano_from_lidar(world.frame_stamp_ns(0));
+    let far = humanoidpano::calib::perturb(&truth, &[0.0, 0.0, 90f64.to_radians(), 0.05, -0.05, 0.05]);
+    record_with(&world, &path, &far)?;
+    let result = refine_timed(&path)?;
+    let a = result.assessment.clone().context("assessed")?;
+    let (deg, m) = error_deg_m(&result.pano_from_lidar, &truth);
+    report.push(format!("90 deg off: ended {deg:.2} deg {:.1} cm, {a:?}", m * 100.0));
+    assert!(deg > 10.0, "the probe check needs a local minimum here: {}", report.join("\n"));
+    assert!(a.reasons.iter().any(|r| matches!(r, WeakReason::OutsideBasin { .. })), "{}", report.join("\n"));
+    eprintln!("{}", report.join("\n"));
+    Ok(())
+}
+
 #[test]
 fn point_pairs_from_a_synth_frame_recover_the_extrinsic_and_reject_outliers() -> Result<()> {
     let world = World::new(SynthConfig { seed: 2, duration_s: 0.2, ..Default::default() })?;
@@ -232,6 +331,7 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
         "pano",
         "livox_frame",
         &estimate,
+        0.0,
         Default::default(),
     )?;
     assert_eq!(std::fs::read(&input)?, before, "the input is never modified");
@@ -255,10 +355,46 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
             "pano",
             "livox_frame",
             &estimate,
+            0.0,
             Default::default()
         )
         .is_err()
     );
     assert_eq!(std::fs::read(&input)?, before);
+    // With a time offset the panorama stamps move back by it; the scans and the log times stay.
+    let shifted = dir.path().join("shifted.mcap");
+    write_corrected_copy(
+        &input,
+        &shifted,
+        &Topics::default(),
+        "pano",
+        "livox_frame",
+        &estimate,
+        0.035,
+        Default::default(),
+    )?;
+    let s = open(&shifted)?;
+    assert_eq!(s.index.len(), i.index.len());
+    for k in 0..i.index.len() {
+        let (a, b) = (load_frame(&i.rec, &i.index, k, &i.tf)?, load_frame(&s.rec, &s.index, k, &s.tf)?);
+        assert_eq!(a.pano_stamp_ns - b.pano_stamp_ns, 35_000_000, "frame {k}");
+        let stamp = |f: &recording::frames::Frame| f.scan.as_ref().map(|s| s.stamp_ns);
+        assert_eq!(stamp(&a), stamp(&b));
+    }
+    let log_times = |r: &Recording| r.all_messages().map(|m| m.log_time_ns).collect::<Vec<_>>();
+    assert_eq!(log_times(&s.rec), log_times(&i.rec));
+    assert!(
+        write_corrected_copy(
+            &input,
+            &dir.path().join("x.mcap"),
+            &Topics::default(),
+            "pano",
+            "livox_frame",
+            &estimate,
+            f64::NAN,
+            Default::default()
+        )
+        .is_err()
+    );
     Ok(())
 }

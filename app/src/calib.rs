@@ -72,6 +72,7 @@ fn run_refinement(
         readout_s: source.recording.camera_readout_s().unwrap_or(0.0),
         ..Default::default()
     };
+
     let bar = crate::progress::bar(1, "calib");
     let result = refine_recording(
         &source.recording,
@@ -107,6 +108,18 @@ fn pose_json(t: &Isometry3) -> serde_json::Value {
         "translation_m": t.translation.to_array(),
         "rotation_xyzw": [t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w],
         "yaw_pitch_roll_deg": [y.to_degrees(), p.to_degrees(), r.to_degrees()],
+    })
+}
+
+/// The uncertainty in the JSON's units (degrees, metres, ms); an unconstrained parameter is `null`.
+fn uncertainty_json(u: &humanoidpano::calib::confidence::Uncertainty) -> serde_json::Value {
+    let finite = |x: f64| x.is_finite().then_some(x);
+    json!({
+        "rotation_deg": u.rotation_deg.map(finite),
+        "translation_m": u.translation_m.map(|t| t.map(finite)),
+        "time_offset_ms": u.time_offset_s.map(|s| finite(s * 1e3)),
+        "frames": u.frames,
+        "method": "jackknife over frames on the cost's local quadratic model (1 sigma; null: unconstrained)",
     })
 }
 
@@ -151,6 +164,7 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     let time_offset_ms = result.time_offset_s * 1e3;
     let seconds = started.elapsed().as_secs_f64();
     let estimate = result.pano_from_lidar;
+    let assessment = result.assessment.as_ref();
     let extrinsic = Extrinsic {
         parent_frame: pano_frame.clone(),
         child_frame: lidar_frame.clone(),
@@ -187,6 +201,10 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             "initial_nid": result.initial_terms.nid, "final_nid": result.final_terms.nid,
             "initial_edge": result.initial_terms.edge, "final_edge": result.final_terms.edge,
         },
+        "verdict": assessment.map_or("weak", |a| a.verdict()),
+        "weak_reasons": assessment.map(|a| a.reasons.iter().map(ToString::to_string).collect::<Vec<_>>()),
+        "uncertainty": assessment.and_then(|a| a.uncertainty.as_ref()).map(uncertainty_json),
+        "motion_px_per_10ms": assessment.and_then(|a| a.motion_px_per_10ms),
     });
     let document = files::to_json(&extrinsic, Some(&extra));
     if let Some(path) = &args.write_json {
@@ -198,8 +216,19 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.write_mcap {
         let metadata = std::collections::BTreeMap::from([("calibration_json".to_owned(), document.clone())]);
-        write_corrected_copy(&args.file, path, &topics, &pano_frame, &lidar_frame, &estimate, metadata)
-            .with_context(|| format!("writing {}", path.display()))?;
+        // The panorama stamps move by the estimated offset only (a kept one is the user's to apply).
+        let shift_s = if args.fixed_time_offset { 0.0 } else { result.time_offset_s };
+        write_corrected_copy(
+            &args.file,
+            path,
+            &topics,
+            &pano_frame,
+            &lidar_frame,
+            &estimate,
+            shift_s,
+            metadata,
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.json {
         let mut doc: serde_json::Value = serde_json::from_str(&document)?;
@@ -233,6 +262,33 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     let how = if args.fixed_time_offset { "kept" } else { "estimated" };
     println!("  camera time offset {time_offset_ms:.2} ms ({how}; stamp minus true mid-exposure)");
     println!("  NID {:.4} -> {:.4}", result.initial_terms.nid, result.final_terms.nid);
+    match assessment {
+        Some(a) => {
+            if let Some(u) = &a.uncertainty {
+                let finite = |x: f64, scale: f64, unit: &str| {
+                    if x.is_finite() {
+                        format!("{:.3} {unit}", x * scale)
+                    } else {
+                        "unconstrained".to_owned()
+                    }
+                };
+                let r = u.rotation_deg.map(|x| finite(x, 1.0, "deg"));
+                println!("  1-sigma rotation (x, y, z) {}, {}, {}", r[0], r[1], r[2]);
+                if let Some(t) = u.translation_m {
+                    let t = t.map(|x| finite(x, 100.0, "cm"));
+                    println!("  1-sigma translation (x, y, z) {}, {}, {}", t[0], t[1], t[2]);
+                }
+                if let Some(s) = u.time_offset_s {
+                    println!("  1-sigma time offset {}", finite(s, 1e3, "ms"));
+                }
+            }
+            println!("  verdict: {}", a.verdict());
+            for reason in &a.reasons {
+                println!("    - {reason}");
+            }
+        }
+        None => println!("  verdict: weak (not assessed)"),
+    }
     if let Some(e) = truth_errors {
         println!(
             "  vs hpano.truth: start {:.3} deg {:.2} cm, end {:.3} deg {:.2} cm",

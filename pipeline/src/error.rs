@@ -38,6 +38,8 @@ pub enum Error {
     EdgeNotStatic { lidar_frame: String, parent: String },
     #[error("topic {topic}: expected a TFMessage")]
     NotTfMessage { topic: String },
+    #[error("camera time offset {seconds} s: must be finite and within +-10 s")]
+    InvalidTimeOffset { seconds: f64 },
     #[error("frame {index}: {cause}")]
     AtFrame { index: usize, cause: Box<Error> },
     #[error("cancelled after {done} of {total} frames")]

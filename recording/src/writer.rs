@@ -314,6 +314,22 @@ pub fn copy_and_add<F>(
     output: &Path,
     options: &WriterOptions,
     drop_topics: &[&str],
+    on_message: F,
+) -> Result<RecordingWriter>
+where
+    F: FnMut(&mcap::Message<'_>, &mut RecordingWriter) -> Result<()>,
+{
+    copy_rewrite_and_add(input, output, options, drop_topics, &mut |_, _| Ok(None), on_message)
+}
+
+/// [`copy_and_add`] with some messages' bytes replaced: `rewrite(channel, data)` returns the new bytes of a
+/// message of input channel `channel`, or `None` to copy it as it is (log and publish times are kept).
+pub fn copy_rewrite_and_add<F>(
+    input: &Path,
+    output: &Path,
+    options: &WriterOptions,
+    drop_topics: &[&str],
+    rewrite: &mut dyn FnMut(&crate::file::ChannelInfo, &[u8]) -> Result<Option<Vec<u8>>>,
     mut on_message: F,
 ) -> Result<RecordingWriter>
 where
@@ -356,6 +372,11 @@ where
     for message in recording.all_messages() {
         let Some(channel) = copier.channels[message.channel as usize].clone() else { continue };
         let raw = recording.read(&message)?;
+        let replaced = match recording.channels().get(message.channel as usize) {
+            Some(input_channel) => rewrite(input_channel, &raw.data)?,
+            None => None,
+        };
+        let data: &[u8] = replaced.as_deref().unwrap_or(&raw.data);
         let header = MessageHeader {
             channel_id: channel.id,
             sequence: raw.sequence,
@@ -363,7 +384,7 @@ where
             publish_time: raw.publish_time_ns,
         };
         let w = &mut copier.writer;
-        w.mcap()?.write_to_known_channel(&header, &raw.data)?;
+        w.mcap()?.write_to_known_channel(&header, data)?;
         if let Some(info) = w.channels.get_mut(&channel.topic)
             && info.id == channel.id
         {
@@ -374,7 +395,7 @@ where
             sequence: raw.sequence,
             log_time: raw.log_time_ns,
             publish_time: raw.publish_time_ns,
-            data: Cow::Borrowed(&raw.data),
+            data: Cow::Borrowed(data),
         };
         on_message(&message, w)?;
     }

@@ -440,6 +440,8 @@ fn quick_refinement(
         evaluations_per_level: 200,
         restarts: 1,
         cost: CostOptions { max_points_per_frame: 5_000, ..CostOptions::default() },
+        // The two halves' disagreement is this run's spread; the jackknife is not needed.
+        assess: None,
         ..RefineOptions::default()
     };
     let run_one = |frames: Vec<CalibFrame>| refine(&frames, recorded, &options, &mut |_| !cancelled()).ok();

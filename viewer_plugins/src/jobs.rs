@@ -34,6 +34,8 @@ pub struct RefineReport {
     pub final_nid: Option<f64>,
     pub evaluations: usize,
     pub seconds: f64,
+    /// Uncertainty and verdict of the result, when finished.
+    pub assessment: Option<humanoidpano::calib::confidence::Assessment>,
 }
 
 /// One frame of the drift run.

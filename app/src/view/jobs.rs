@@ -157,6 +157,7 @@ fn corrected_copy(recording: &Path, copy: CorrectedCopy, status: &JobStatus<Stri
         &pano_frame,
         &lidar_frame,
         &pano_from_lidar,
+        0.0,
         metadata,
     )
     .map_err(JobError::from)?;
@@ -240,6 +241,7 @@ fn refine(
             report.final_nid = Some(result.final_terms.nid);
             report.evaluations = evaluations;
             report.seconds = seconds;
+            report.assessment = result.assessment.clone();
         }
     });
     Ok(())

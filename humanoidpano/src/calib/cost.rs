@@ -308,10 +308,20 @@ pub fn quantile_edges(values: &[f32], bins: usize) -> Vec<f32> {
 struct PreparedFrame {
     grey: GreyImage,
     edges: GreyImage,
+    /// The points in image order at the reference extrinsic (row-major), so that the samples of an
+    /// evaluation walk the image nearly in memory order.
     positions: Vec<Vec3>,
+    /// `positions` as plain arrays, for the vectorised projection.
+    xyz: Vec<[f32; 3]>,
     intensity_bins: Vec<u8>,
+    /// Per point its row's exposure relative to the middle row, as a fraction of the readout in
+    /// [-0.5, 0.5], judged at the reference extrinsic (a few pixels' move changes it by < 1 %).
+    row_phase: Vec<f32>,
     /// Indices into `positions` of the depth-edge points.
     edge_points: Vec<u32>,
+    /// `grey` (equalised) in 1/255 steps: a quarter of the memory, so an evaluation's samples stay in
+    /// cache (the 16-bin histogram does not resolve the difference).
+    grey8: Vec<u8>,
     reference_offset_s: f32,
     motion: Option<Motion>,
 }
@@ -424,28 +434,46 @@ impl AlignmentCost {
                 } else {
                     Visibility { visible: vec![true; points.len()], depth_edge: vec![false; points.len()] }
                 };
-                let mut positions = Vec::with_capacity(points.len());
-                let mut intensity_bins = Vec::with_capacity(points.len());
+                let (m, t) = split(reference);
+                let (w, h) = (grey_raw.width as f32, grey_raw.height as f32);
+                // (pixel key, row phase, point, depth edge) of the visible points, sorted by pixel.
+                let mut seen: Vec<(u32, f32, &LidarPoint, bool)> = points
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, _)| vis.visible[k])
+                    .map(|(k, p)| {
+                        let (u, v, _) = project(&m, t, p.position, w, h);
+                        let row = v.clamp(0.0, h - 1.0) as u32;
+                        let key = row * grey_raw.width + (u.clamp(0.0, w - 1.0) as u32);
+                        (key, (v / h).clamp(0.0, 1.0) - 0.5, p, vis.depth_edge[k])
+                    })
+                    .collect();
+                seen.sort_by_key(|s| s.0);
+                let mut positions = Vec::with_capacity(seen.len());
+                let mut intensity_bins = Vec::with_capacity(seen.len());
+                let mut row_phase = Vec::with_capacity(seen.len());
                 let mut edge_points = Vec::new();
-                for (k, p) in points.iter().enumerate() {
-                    if !vis.visible[k] {
-                        continue;
-                    }
-                    if vis.depth_edge[k] {
+                for (_, phase, p, edge) in seen {
+                    if edge {
                         edge_points.push(positions.len() as u32);
                     }
                     positions.push(p.position);
                     intensity_bins.push(edges.partition_point(|&e| e <= p.intensity) as u8);
+                    row_phase.push(phase);
                 }
+                let grey = grey_raw.equalised();
                 PreparedFrame {
                     edges: if options.edge_weight > 0.0 {
                         grey_raw.edge_strength()
                     } else {
                         grey_raw.clone()
                     },
-                    grey: grey_raw.equalised(),
+                    grey8: grey.data.iter().map(|&x| (x.clamp(0.0, 1.0) * 255.0).round() as u8).collect(),
+                    grey,
+                    xyz: positions.iter().map(|p| p.to_array()).collect(),
                     positions,
                     intensity_bins,
+                    row_phase,
                     edge_points,
                     reference_offset_s: frame.reference_offset_s as f32,
                     motion: frame.motion,
@@ -521,11 +549,82 @@ impl AlignmentCost {
 
     /// Per-frame terms (for drift plots): one histogram per frame.
     pub fn frame_terms(&self, pano_from_lidar: &Isometry3) -> Vec<CostTerms> {
+        self.frame_terms_timed(pano_from_lidar, None)
+    }
+
+    /// Each frame's NID alone, with the camera's timing (see [`AlignmentCost::cost_timed`]).
+    pub fn frame_nids_timed(&self, pano_from_lidar: &Isometry3, timing: &CameraTiming) -> Vec<f64> {
+        let bins = self.options.bins;
+        self.frames
+            .par_iter()
+            .map(|f| nid(&frame_statistics(f, pano_from_lidar, Some(timing), bins, false).0, bins))
+            .collect()
+    }
+
+    /// Each frame's share of the points used (summing to 1; 0 for a frame without points).
+    pub fn frame_weights(&self) -> Vec<f64> {
+        let total = self.point_count().max(1) as f64;
+        self.frames.iter().map(|f| f.positions.len() as f64 / total).collect()
+    }
+
+    /// Median distance of the points from the LiDAR, metres (0 without points).
+    pub fn median_range_m(&self) -> f64 {
+        let mut ranges: Vec<f32> =
+            self.frames.iter().flat_map(|f| f.positions.iter().step_by(16).map(|p| p.length())).collect();
+        if ranges.is_empty() {
+            return 0.0;
+        }
+        let mid = ranges.len() / 2;
+        let (_, median, _) = ranges.select_nth_unstable_by(mid, f32::total_cmp);
+        *median as f64
+    }
+
+    pub fn frames_with_points(&self) -> usize {
+        self.frames.iter().filter(|f| !f.positions.is_empty()).count()
+    }
+
+    /// How far, on average over the points, moving the camera's time offset by `ds_s` seconds moves them
+    /// in the working image, pixels (`None` when no frame has motion). Large: the time offset is observable.
+    pub fn time_sensitivity_px(
+        &self,
+        pano_from_lidar: &Isometry3,
+        timing: &CameraTiming,
+        ds_s: f64,
+    ) -> Option<f64> {
+        let (m, t) = split(pano_from_lidar);
+        let shifted = CameraTiming { offset_s: timing.offset_s + ds_s, ..*timing };
+        let (sum, count) = self
+            .frames
+            .par_iter()
+            .filter_map(|f| {
+                let motion = f.motion?;
+                let (w, h) = (f.grey.width as f32, f.grey.height as f32);
+                let at = |timing: &CameraTiming| (timing.offset_s as f32, timing.readout_s as f32);
+                let mut sum = 0.0f64;
+                for (&p, &phase) in f.positions.iter().zip(&f.row_phase).step_by(8) {
+                    let (u0, v0, _) = project_timed(f, &motion, at(timing), phase, &m, t, p, w, h);
+                    let (u1, v1, _) = project_timed(f, &motion, at(&shifted), phase, &m, t, p, w, h);
+                    let du = (u1 - u0).abs();
+                    let du = du.min(w - du);
+                    sum += ((du * du + (v1 - v0) * (v1 - v0)) as f64).sqrt();
+                }
+                Some((sum, f.positions.len().div_ceil(8)))
+            })
+            .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        (count > 0).then(|| sum / count as f64)
+    }
+
+    /// Per-frame terms with the camera's timing.
+    pub fn frame_terms_timed(
+        &self,
+        pano_from_lidar: &Isometry3,
+        timing: Option<&CameraTiming>,
+    ) -> Vec<CostTerms> {
         let bins = self.options.bins;
         self.frames
             .par_iter()
             .map(|f| {
-                let (hist, s, n) = frame_statistics(f, pano_from_lidar, None, bins, true);
+                let (hist, s, n) = frame_statistics(f, pano_from_lidar, timing, bins, true);
                 CostTerms {
                     nid: nid(&hist, bins),
                     edge: if n > 0 { 1.0 - s / n as f64 } else { 1.0 },
@@ -537,12 +636,14 @@ impl AlignmentCost {
 }
 
 /// Where the camera saw point `p` of `frame`: `p` moved by the frame's motion from its instant to the
-/// exposure of the row it lands in (projected once to find the row, then again after the move).
+/// exposure of its row (`row_phase` of the readout from the middle row).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn project_timed(
     frame: &PreparedFrame,
     motion: &Motion,
     timing: (f32, f32),
+    row_phase: f32,
     m: &Mat3,
     t: Vec3,
     p: Vec3,
@@ -550,14 +651,114 @@ fn project_timed(
     h: f32,
 ) -> (f32, f32, f32) {
     let (offset_s, readout_s) = timing;
-    let base_dt = frame.reference_offset_s - offset_s;
-    let first = motion.moved(p, base_dt);
-    if readout_s == 0.0 {
-        return project(m, t, first, w, h);
+    let dt = frame.reference_offset_s - offset_s + readout_s * row_phase;
+    project(m, t, motion.moved(p, dt), w, h)
+}
+
+/// Bilinear sample in [0, 1] of a `width` x `height` image of 1/255 steps at (u, v), as
+/// [`GreyImage::sample`] does (columns wrap, rows clamp; 0 for non-finite input) but without integer
+/// division on the hot path: `u` in [0, width), as [`project`] gives it.
+#[inline(always)]
+fn sample_projected(data: &[u8], width: u32, height: u32, u: f32, v: f32) -> f32 {
+    let (w, h) = (width as usize, height as usize);
+    if !(u.is_finite() && v.is_finite()) || w == 0 || h == 0 || data.len() < w * h {
+        return 0.0;
     }
-    let (_, v, _) = project(m, t, first, w, h);
-    let row_dt = readout_s * ((v / h).clamp(0.0, 1.0) - 0.5);
-    project(m, t, motion.moved(p, base_dt + row_dt), w, h)
+    let wf = w as f32;
+    let u = if (0.0..wf).contains(&u) { u } else { u.rem_euclid(wf) };
+    let u = if u < wf { u } else { 0.0 };
+    let x = u - 0.5;
+    // x >= -0.5: truncating x + 1 is floor(x) + 1.
+    let x0p = (x + 1.0) as usize;
+    let fx = x + 1.0 - x0p as f32;
+    let x0 = if x0p == 0 { w - 1 } else { x0p - 1 };
+    let x1 = if x0 + 1 == w { 0 } else { x0 + 1 };
+    // Clamping y to the outer row centres reads what clamping the rows does.
+    let y = (v - 0.5).clamp(0.0, (h - 1) as f32);
+    let y0 = y as usize;
+    let fy = y - y0 as f32;
+    let y1 = (y0 + 1).min(h - 1);
+    let (r0, r1) = (y0 * w, y1 * w);
+    let at = |k: usize| f32::from(data[k]);
+    let (a, b, c, e) = (at(r0 + x0), at(r0 + x1), at(r1 + x0), at(r1 + x1));
+    let top = a + fx * (b - a);
+    let bottom = c + fx * (e - c);
+    (top + fy * (bottom - top)) * (1.0 / 255.0)
+}
+
+/// One evaluation's projection of a frame's points: the extrinsic as plain numbers, the motion and the
+/// timing (`base_dt` = reference offset - camera offset, `readout`), the image size.
+#[derive(Clone, Copy)]
+struct Sweep {
+    m: [f32; 9],
+    t: [f32; 3],
+    /// linear, angular, base_dt, readout; all zero without timing.
+    motion: [f32; 8],
+    w: f32,
+    h: f32,
+}
+
+impl Sweep {
+    fn new(m: &Mat3, t: Vec3, timed: Option<(Motion, f32, f32)>, w: f32, h: f32) -> Self {
+        let c = m.to_cols_array();
+        let motion = match timed {
+            Some((mo, base_dt, readout)) => [
+                mo.linear.x,
+                mo.linear.y,
+                mo.linear.z,
+                mo.angular.x,
+                mo.angular.y,
+                mo.angular.z,
+                base_dt,
+                readout,
+            ],
+            None => [0.0; 8],
+        };
+        // Row-major rows of the rotation.
+        Self { m: [c[0], c[3], c[6], c[1], c[4], c[7], c[2], c[5], c[8]], t: t.to_array(), motion, w, h }
+    }
+}
+
+/// The pixel of every point (`xyz` interleaved, `phase` its row's exposure phase) under `sweep`: what
+/// [`project_timed`] gives (and [`project`] without timing), written to `us`, `vs`.
+#[inline(always)]
+fn project_points_body(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs: &mut [f32]) {
+    let [m0, m1, m2, m3, m4, m5, m6, m7, m8] = s.m;
+    let [tx, ty, tz] = s.t;
+    let [lx, ly, lz, ax, ay, az, base_dt, readout] = s.motion;
+    let (w, h) = (s.w, s.h);
+    for (((p, &ph), u), v) in xyz.iter().zip(phase).zip(us.iter_mut()).zip(vs.iter_mut()) {
+        let [x, y, z] = *p;
+        // Moved by the motion over dt (0 without timing): p - dt * (linear + angular x p).
+        let dt = base_dt + readout * ph;
+        let (cx, cy, cz) = (ay * z - az * y, az * x - ax * z, ax * y - ay * x);
+        let (x, y, z) = (x - dt * (lx + cx), y - dt * (ly + cy), z - dt * (lz + cz));
+        let qx = m0 * x + m1 * y + m2 * z + tx;
+        let qy = m3 * x + m4 * y + m5 * z + ty;
+        let qz = m6 * x + m7 * y + m8 * z + tz;
+        let horizontal = (qx * qx + qy * qy).sqrt();
+        let phi = atan2_f32(qy, qx);
+        let lat = atan2_f32(qz, horizontal);
+        let u_raw = w * (0.5 - phi * (1.0 / TAU));
+        *u = if u_raw >= w { u_raw - w } else { u_raw };
+        *v = h * (0.5 - lat * (1.0 / PI));
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn project_points_avx2(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs: &mut [f32]) {
+    project_points_body(s, xyz, phase, us, vs)
+}
+
+/// [`project_points_body`], eight points at a time where the CPU has AVX2.
+fn project_points(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for (checked just above).
+        return unsafe { project_points_avx2(s, xyz, phase, us, vs) };
+    }
+    project_points_body(s, xyz, phase, us, vs)
 }
 
 /// Joint histogram (LiDAR intensity bin x image grey, soft-binned) and the edge sum of one frame.
@@ -570,19 +771,39 @@ fn frame_statistics(
 ) -> (Vec<f64>, f64, usize) {
     let (m, t) = split(pano_from_lidar);
     let (w, h) = (frame.grey.width as f32, frame.grey.height as f32);
+    // A timing that moves no point (the frame's own offset, global shutter) is the untimed projection.
     let timed = match (frame.motion, timing) {
-        (Some(motion), Some(timing)) => Some((motion, (timing.offset_s as f32, timing.readout_s as f32))),
+        (Some(motion), Some(timing))
+            if !(timing.offset_s as f32 == frame.reference_offset_s && timing.readout_s == 0.0) =>
+        {
+            Some((motion, (timing.offset_s as f32, timing.readout_s as f32)))
+        }
         _ => None,
     };
-    let at = |p: Vec3| match &timed {
-        Some((motion, timing)) => project_timed(frame, motion, *timing, &m, t, p, w, h),
+    let at = |k: usize, p: Vec3| match &timed {
+        Some((motion, timing)) => {
+            let phase = frame.row_phase.get(k).copied().unwrap_or(0.0);
+            project_timed(frame, motion, *timing, phase, &m, t, p, w, h)
+        }
         None => project(&m, t, p, w, h),
     };
     let mut hist = vec![0.0f32; bins * bins];
     let top = (bins - 1) as f32;
-    for (p, &ib) in frame.positions.iter().zip(&frame.intensity_bins) {
-        let (u, v, _) = at(*p);
-        let g = frame.grey.sample(u, v).clamp(0.0, 1.0) * top;
+    // Two phases: every point's pixel first (a loop the compiler vectorises), then the samples and the
+    // histogram (gathers and scatters, scalar).
+    let n = frame.positions.len();
+    let (mut us, mut vs) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let sweep = Sweep::new(
+        &m,
+        t,
+        timed.map(|(motion, (offset_s, readout_s))| (motion, frame.reference_offset_s - offset_s, readout_s)),
+        w,
+        h,
+    );
+    project_points(&sweep, &frame.xyz, &frame.row_phase, &mut us, &mut vs);
+    for ((&u, &v), &ib) in us.iter().zip(&vs).zip(&frame.intensity_bins) {
+        let g =
+            sample_projected(&frame.grey8, frame.grey.width, frame.grey.height, u, v).clamp(0.0, 1.0) * top;
         let g0 = (g as usize).min(bins - 2);
         let f = g - g0 as f32;
         let row = ib as usize * bins;
@@ -595,7 +816,7 @@ fn frame_statistics(
     if with_edges {
         for &k in &frame.edge_points {
             if let Some(p) = frame.positions.get(k as usize) {
-                let (u, v, _) = at(*p);
+                let (u, v, _) = at(k as usize, *p);
                 edge_sum += frame.edges.sample(u, v) as f64;
             }
         }
@@ -665,6 +886,31 @@ mod tests {
         let row = &e.data[16 * 64..17 * 64];
         assert!(row[32] > 0.5 && row[31] > 0.5 && row[16] == 0.0, "{row:?}");
         assert!(GreyImage::from_raw(4, 4, vec![0.0; 3]).is_err());
+    }
+
+    #[test]
+    fn the_projected_sampler_reads_what_the_general_one_does() {
+        let bytes: Vec<u8> = (0..16 * 8).map(|k| ((k * 37) % 256) as u8).collect();
+        let g = GreyImage::from_raw(16, 8, bytes.iter().map(|&b| b as f32 / 255.0).collect()).unwrap();
+        let fast = |u: f32, v: f32| sample_projected(&bytes, 16, 8, u, v);
+        // Across the wrap seam, the top and bottom rows and the interior.
+        for k in 0..400 {
+            let u = (k as f32 * 0.3917) % 16.0;
+            let v = (k as f32 * 0.2113) % 8.0;
+            assert!(
+                (fast(u, v) - g.sample(u, v)).abs() < 1e-5,
+                "({u}, {v}): {} vs {}",
+                fast(u, v),
+                g.sample(u, v)
+            );
+        }
+        for (u, v) in
+            [(0.0, 0.0), (15.99, 7.99), (0.2, 4.0), (15.7, 0.1), (16.0, 2.0), (-1.0, 2.0), (40.3, -3.0)]
+        {
+            assert!((fast(u, v) - g.sample(u, v)).abs() < 1e-5, "({u}, {v})");
+        }
+        assert_eq!(fast(f32::NAN, 1.0), 0.0);
+        assert_eq!(sample_projected(&bytes[..10], 16, 8, 1.0, 1.0), 0.0);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Camera-LiDAR extrinsic calibration of `pano_from_lidar`: manual edits, point pairs, automatic refinement
 //! (NID + edges) and drift scores. Pure math on images and scans; no UI, no MCAP I/O.
 
+pub mod confidence;
 pub mod cost;
 pub mod deskew;
 pub mod drift;

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::confidence::{AssessOptions, Assessment, Estimated, WeakReason, assess};
 use super::cost::{AlignmentCost, CameraTiming, CostOptions, CostTerms};
 use super::optimise::{NelderMeadOptions, nelder_mead};
 use super::{CalibFrame, Error, Result, perturb};
@@ -34,6 +35,9 @@ pub struct RefineOptions {
     pub time_step_s: f64,
     /// Rolling-shutter readout, top row to bottom row, seconds (0: global shutter).
     pub readout_s: f64,
+    /// Assess the result (uncertainty and verdict, see [`super::confidence`]) at the finest level; `None`
+    /// skips it (a first pass that another refines).
+    pub assess: Option<AssessOptions>,
 }
 
 impl Default for RefineOptions {
@@ -50,6 +54,7 @@ impl Default for RefineOptions {
             time_offset: false,
             time_step_s: 0.01,
             readout_s: 0.0,
+            assess: Some(AssessOptions::default()),
         }
     }
 }
@@ -105,6 +110,37 @@ pub struct RefineResult {
     pub evaluations: usize,
     /// The progress callback asked to stop; the estimate is the best found so far.
     pub cancelled: bool,
+    /// Uncertainty and verdict of the returned estimate (`None` when not asked for or cancelled).
+    pub assessment: Option<Assessment>,
+}
+
+impl RefineResult {
+    /// The scalar costs before and after (the refinement's own weighting of the terms).
+    pub fn costs(&self, options: &CostOptions) -> (f64, f64) {
+        let scalar = |t: &CostTerms| t.nid + options.edge_weight * t.edge;
+        (scalar(&self.initial_terms), scalar(&self.final_terms))
+    }
+
+    /// Returns the start instead when the refinement ended no better than it, and says so in the
+    /// assessment: a worse result is never returned silently.
+    pub fn no_worse_than_start(mut self, options: &CostOptions) -> Self {
+        let (initial_cost, final_cost) = self.costs(options);
+        if self.cancelled || final_cost < initial_cost {
+            return self;
+        }
+        self.pano_from_lidar = self.initial;
+        self.time_offset_s = self.initial_time_offset_s;
+        self.final_terms = self.initial_terms;
+        let reason = WeakReason::WorseThanStart { initial_cost, final_cost };
+        match &mut self.assessment {
+            Some(a) => a.reasons.push(reason),
+            None => {
+                self.assessment =
+                    Some(Assessment { uncertainty: None, motion_px_per_10ms: None, reasons: vec![reason] })
+            }
+        }
+        self
+    }
 }
 
 /// The pyramid widths from `coarsest` doubling up to the finest available (at most `max_width`).
@@ -162,8 +198,14 @@ pub fn refine(
     let mut evaluations = 0usize;
     let mut cancelled = false;
     let mut finest_cost = None;
+    let finest_width = *widths.last().unwrap_or(&1);
     for (level, &width) in widths.iter().enumerate() {
-        let cost = AlignmentCost::new(frames, &estimate, width, options.cost)?;
+        // Coarser levels resolve less: their points per frame shrink with the width (at least 2000).
+        let mut level_cost = options.cost;
+        let share = width as f64 / finest_width.max(1) as f64;
+        level_cost.max_points_per_frame =
+            ((options.cost.max_points_per_frame as f64 * share).ceil() as usize).max(2000);
+        let cost = AlignmentCost::new(frames, &estimate, width, level_cost)?;
         let width = cost.equirect().width;
         let rotation_step = options.rotation_step_px * std::f64::consts::TAU / width as f64;
         let translation_step = options.translation_step_m * 0.5f64.powi(level as i32);
@@ -247,7 +289,16 @@ pub fn refine(
         Some(c) => c,
         None => AlignmentCost::new(frames, &estimate, *widths.last().unwrap_or(&256), options.cost)?,
     };
-    Ok(RefineResult {
+    let estimated = Estimated { translation: options.translation, time_offset: options.time_offset };
+    let assessment = match options.assess {
+        Some(a) if !cancelled => {
+            let probe_cost = CostOptions { max_points_per_frame: 2000, ..options.cost };
+            let coarse = AlignmentCost::new(frames, &estimate, options.coarsest_width, probe_cost)?;
+            Some(assess(&finest, Some(&coarse), &estimate, &timing_at(offset), estimated, &a))
+        }
+        _ => None,
+    };
+    let result = RefineResult {
         initial: *init,
         pano_from_lidar: estimate,
         initial_time_offset_s: initial_offset,
@@ -258,5 +309,7 @@ pub fn refine(
         curve,
         evaluations,
         cancelled,
-    })
+        assessment,
+    };
+    Ok(result.no_worse_than_start(&options.cost))
 }

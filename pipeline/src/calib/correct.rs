@@ -5,12 +5,15 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use humanoidpano::Isometry3;
+use recording::file::ChannelInfo;
 use recording::file::Recording;
 use recording::frames::{Topics, decode, load_transforms};
 use recording::msgs::decode::Decoded;
+use recording::msgs::ros2::shift_header_stamp;
+use recording::msgs::schemas;
 use recording::msgs::{TfMessage, TransformStamped};
 use recording::tf::TfBuffer;
-use recording::writer::{WriterOptions, copy_and_add};
+use recording::writer::{WriterOptions, copy_rewrite_and_add};
 
 use crate::{Error, Result};
 
@@ -65,7 +68,12 @@ pub fn plan_correction(
 }
 
 /// Writes `output`: a copy of `input` whose `/tf_static` (topic `topics.tf_static`) has the LiDAR edge
-/// replaced per [`plan_correction`], plus an `hpano.calib` metadata record (`metadata` merged in).
+/// replaced per [`plan_correction`], plus an `hpano.calib` metadata record (`metadata` merged in). With a
+/// camera time offset `time_offset_s` (stamp minus true mid-exposure) other than 0, every panorama's
+/// `header.stamp` (the `topics.pano` channels, ROS 2 CDR) is moved back by it, so that the copy's stamps
+/// are the true exposure times; log and publish times are kept. A panorama channel in another encoding is
+/// then an error.
+#[allow(clippy::too_many_arguments)]
 pub fn write_corrected_copy(
     input: &Path,
     output: &Path,
@@ -73,8 +81,12 @@ pub fn write_corrected_copy(
     pano_frame: &str,
     lidar_frame: &str,
     pano_from_lidar: &Isometry3,
+    time_offset_s: f64,
     metadata: BTreeMap<String, String>,
 ) -> Result<(PathBuf, TfCorrection)> {
+    if !(time_offset_s.is_finite() && time_offset_s.abs() <= 10.0) {
+        return Err(Error::InvalidTimeOffset { seconds: time_offset_s });
+    }
     let recording = Recording::open(input)?;
     let tf = load_transforms(&recording, topics)?;
     let start = recording.time_range_ns().map_or(0, |(a, _)| a);
@@ -108,8 +120,29 @@ pub fn write_corrected_copy(
     }
     statics.sort_by_key(|(t, _)| *t);
     let mut pending = statics.into_iter().peekable();
-    let mut writer =
-        copy_and_add(input, output, &WriterOptions::default(), &[&topics.tf_static], |message, w| {
+    let shift_ns = (-time_offset_s * 1e9).round() as i64;
+    let mut shift_stamps = |channel: &ChannelInfo, data: &[u8]| -> recording::Result<Option<Vec<u8>>> {
+        if shift_ns == 0 || !topics.pano.contains(&channel.topic) {
+            return Ok(None);
+        }
+        if channel.message_encoding != schemas::MESSAGE_ENCODING {
+            return Err(recording::Error::InvalidValue {
+                what: format!(
+                    "{} (panorama stamps can be shifted in ROS 2 CDR only, not {})",
+                    channel.topic, channel.message_encoding
+                ),
+                value: channel.message_encoding.clone(),
+            });
+        }
+        shift_header_stamp(data, shift_ns).map(Some)
+    };
+    let mut writer = copy_rewrite_and_add(
+        input,
+        output,
+        &WriterOptions::default(),
+        &[&topics.tf_static],
+        &mut shift_stamps,
+        |message, w| {
             while let Some((t, _)) = pending.peek() {
                 if *t > message.log_time {
                     break;
@@ -118,7 +151,8 @@ pub fn write_corrected_copy(
                 w.write(&topics.tf_static, &msg, t)?;
             }
             Ok(())
-        })?;
+        },
+    )?;
     for (t, msg) in pending {
         writer.write(&topics.tf_static, &msg, t)?;
     }
@@ -131,6 +165,7 @@ pub fn write_corrected_copy(
         ),
         ("corrected_edge".to_owned(), format!("{}_from_{}", correction.parent_frame, correction.child_frame)),
         ("source".to_owned(), input.display().to_string()),
+        ("pano_stamps_shifted_ms".to_owned(), format!("{}", -time_offset_s * 1e3)),
     ]);
     record.extend(metadata);
     writer.write_metadata(CALIB_METADATA, record)?;

@@ -15,7 +15,8 @@ use crate::{Error, Result};
 /// extrinsic and time offset and polish from finer levels (the LiDAR's motion is derived from the extrinsic, so
 /// a wrong start biases the first pass's de-skew: about 0.1 deg at 3 deg off on a walking robot).
 /// `progress(pass, report)` returns `false` to cancel. Returns the polished result (its `initial` and
-/// `initial_terms` are the first pass's) and the evaluations of both passes.
+/// `initial_terms` are the first pass's; its assessment the second's) and the evaluations of both passes.
+/// A result no better than the start is replaced by the start, with the reason in its assessment.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_recording(
     recording: &Recording,
@@ -32,7 +33,15 @@ pub fn refine_recording(
     if frames.is_empty() {
         return Err(Error::NoCalibFrames);
     }
-    let first = refine(&frames, init, options, &mut |p| progress(0, p))?;
+    // The first pass stops a level short of the finest: the second pass, on frames de-skewed again, works
+    // there.
+    let finest = frames[0].grey.width.min(options.max_width);
+    let first_options = RefineOptions {
+        assess: None,
+        max_width: (finest / 2).max(options.coarsest_width.min(finest)),
+        ..*options
+    };
+    let first = refine(&frames, init, &first_options, &mut |p| progress(0, p))?;
     if first.cancelled {
         let evaluations = first.evaluations;
         return Ok((first, evaluations));
@@ -55,11 +64,12 @@ pub fn refine_recording(
     };
     let second = refine(&frames, &first.pano_from_lidar, &polish, &mut |p| progress(1, p))?;
     let evaluations = first.evaluations + second.evaluations;
+    // The start's cost on frames de-skewed with the start, against the end's on frames de-skewed with it.
     let result = RefineResult {
         initial: *init,
         initial_terms: first.initial_terms,
         initial_time_offset_s: first.initial_time_offset_s,
         ..second
     };
-    Ok((result, evaluations))
+    Ok((result.no_worse_than_start(&options.cost), evaluations))
 }

@@ -70,6 +70,29 @@ pub fn write_header(w: &mut CdrWriter, header: &Header) -> Result<()> {
     w.write_string(&header.frame_id, "header.frame_id")
 }
 
+/// A copy of a CDR message that begins with a `std_msgs/Header` (images, point clouds, ...) whose
+/// `header.stamp` is moved by `shift_ns`, every other byte kept (either byte order). A stamp that would fall
+/// before the epoch or past int32 seconds is an error.
+pub fn shift_header_stamp(data: &[u8], shift_ns: i64) -> Result<Vec<u8>> {
+    let mut r = CdrReader::new(data)?;
+    let stamp_ns = read_time(&mut r, "header.stamp")?;
+    let shifted = u64::try_from(stamp_ns as i128 + shift_ns as i128)
+        .map_err(|_| invalid("header.stamp (shifted before the epoch)", stamp_ns))?;
+    let sec = i32::try_from(shifted / NS_PER_SEC)
+        .map_err(|_| invalid("header.stamp (builtin_interfaces/Time seconds overflow int32)", shifted))?;
+    let nanosec = (shifted % NS_PER_SEC) as u32;
+    let mut out = data.to_vec();
+    // The stamp is the payload's first 8 bytes, right after the 4-byte encapsulation header.
+    let (sec, nanosec) = if r.is_big_endian() {
+        (sec.to_be_bytes(), nanosec.to_be_bytes())
+    } else {
+        (sec.to_le_bytes(), nanosec.to_le_bytes())
+    };
+    out[4..8].copy_from_slice(&sec);
+    out[8..12].copy_from_slice(&nanosec);
+    Ok(out)
+}
+
 /// A translation and quaternion from the wire as an isometry. Unit quaternions are kept bit-exact;
 /// others are normalised; a zero or non-finite one is an error.
 fn isometry_from_wire(translation: [f64; 3], xyzw: [f64; 4], what: &str) -> Result<Isometry3> {
@@ -614,6 +637,32 @@ mod tests {
 
     fn header() -> Header {
         Header { stamp_ns: 1_700_000_000_123_456_789, frame_id: "pano".into() }
+    }
+
+    #[test]
+    fn a_shifted_header_stamp_changes_those_8_bytes_only() {
+        let image = Image {
+            header: Header { stamp_ns: 2_000_000_003, frame_id: "p".into() },
+            height: 1,
+            width: 2,
+            encoding: "mono8".into(),
+            is_bigendian: false,
+            step: 2,
+            data: &[7, 9],
+        };
+        let bytes = encode(&image).unwrap();
+        // 35 ms earlier: 1.965000003 s.
+        let shifted = shift_header_stamp(&bytes, -35_000_000).unwrap();
+        assert_eq!(&shifted[4..12], &[1, 0, 0, 0, 0x43, 0xbb, 0x84, 0x39]);
+        assert_eq!((&shifted[..4], &shifted[12..]), (&bytes[..4], &bytes[12..]));
+        assert_eq!(decode_image(&shifted).unwrap().header.stamp_ns, 1_965_000_003);
+        // Big-endian CDR keeps its byte order.
+        let mut be = vec![0, 0, 0, 0, 0, 0, 0, 2, 0, 0, 0, 3];
+        be.extend([0, 0, 0, 2, b'p', 0, 0, 0]);
+        let moved = shift_header_stamp(&be, 1_000_000_000).unwrap();
+        assert_eq!(&moved[4..12], &[0, 0, 0, 3, 0, 0, 0, 3]);
+        assert!(shift_header_stamp(&bytes, -3_000_000_000).is_err());
+        assert!(shift_header_stamp(&bytes[..8], 1).is_err());
     }
 
     #[test]

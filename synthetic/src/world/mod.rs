@@ -205,7 +205,7 @@ impl World {
     }
 
     pub fn odom_from_pano(&self, stamp_ns: u64) -> Isometry3 {
-        self.odom_from_base(stamp_ns) * self.base_from_pano(stamp_ns)
+        self.odom_from_pano_at_s(Self::t_s(stamp_ns))
     }
 
     pub fn odom_from_lidar(&self, stamp_ns: u64) -> Isometry3 {

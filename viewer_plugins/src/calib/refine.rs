@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use egui::Ui;
 use egui_plot::{Legend, Line, Plot, PlotPoints};
+use humanoidpano::calib::confidence::Assessment;
 use humanoidpano::calib::error_deg_m;
 use humanoidpano::calib::manual::ManualEditor;
 use pipeline::jobs::JobStatus;
@@ -69,6 +70,40 @@ fn cost_plot(ui: &mut Ui, report: &RefineReport) {
         });
 }
 
+/// The verdict (coloured), the one-sigma uncertainties and the reasons for a weak verdict.
+fn assessment_lines(ui: &mut Ui, a: &Assessment) {
+    let (text, colour) = if a.trustworthy() {
+        ("trustworthy", egui::Color32::from_rgb(80, 200, 120))
+    } else {
+        ("weak", egui::Color32::from_rgb(240, 160, 40))
+    };
+    ui.horizontal(|ui| {
+        ui.label("verdict:");
+        ui.colored_label(colour, text).on_hover_text(
+            "1 sigma: the frames' scatter (leaving each out) and a 0.3 px resolution floor; weak when a \
+             parameter is poorly constrained or a start turned about the vertical ends lower",
+        );
+    });
+    let finite = |x: f64, scale: f64, unit: &str| {
+        if x.is_finite() { format!("{:.3}{unit}", x * scale) } else { "unconstrained".to_owned() }
+    };
+    if let Some(u) = &a.uncertainty {
+        let r = u.rotation_deg.map(|x| finite(x, 1.0, "°"));
+        let mut line = format!("1σ rotation {} / {} / {}", r[0], r[1], r[2]);
+        if let Some(t) = u.translation_m {
+            let t = t.map(|x| finite(x, 100.0, " cm"));
+            line += &format!(", translation {} / {} / {}", t[0], t[1], t[2]);
+        }
+        if let Some(s) = u.time_offset_s {
+            line += &format!(", time offset {}", finite(s, 1e3, " ms"));
+        }
+        ui.label(line);
+    }
+    for reason in &a.reasons {
+        ui.colored_label(colour, format!("• {reason}"));
+    }
+}
+
 impl CalibPlugin {
     pub(super) fn refine_tab(&mut self, ui: &mut Ui) {
         let Some(current) = self.pano_from_lidar() else {
@@ -100,6 +135,9 @@ impl CalibPlugin {
             {
                 ui.label(format!("{deg:.3}° / {:.2} cm from the current extrinsic", m * 100.0));
             }
+        }
+        if let Some(assessment) = &report.assessment {
+            assessment_lines(ui, assessment);
         }
         cost_plot(ui, report);
     }
