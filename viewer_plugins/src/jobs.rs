@@ -34,6 +34,8 @@ pub struct RefineReport {
     pub final_nid: Option<f64>,
     pub evaluations: usize,
     pub seconds: f64,
+    /// The camera time offset (stamp minus true mid-exposure) found, seconds, when it was estimated.
+    pub time_offset_s: Option<f64>,
     /// Uncertainty and verdict of the result, when finished.
     pub assessment: Option<humanoidpano::calib::confidence::Assessment>,
 }
@@ -58,6 +60,8 @@ pub enum Job {
         max_width: u32,
         /// Refine the translation too (off: rotation only).
         translation: bool,
+        /// Estimate the camera's time offset too (from 0).
+        time_offset: bool,
         status: Arc<JobStatus<RefineReport>>,
     },
     /// The per-frame alignment score at `pano_from_lidar` over up to `frames` frames of the run and,

@@ -95,9 +95,9 @@ fn web_service(shared: &Shared, job: Job) {
 #[cfg(not(target_arch = "wasm32"))]
 fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
     match job {
-        Job::CalibRefine { init, frames, max_width, translation, status } => {
+        Job::CalibRefine { init, frames, max_width, translation, time_offset, status } => {
             on_thread("calibration refinement", status, wake, move |status| {
-                refine(&shared, &init, frames, max_width, translation, status)
+                refine(&shared, &init, frames, max_width, translation, time_offset, status)
             });
         }
         Job::CalibDrift { pano_from_lidar, frames, track, status } => {
@@ -177,10 +177,17 @@ fn refine(
     frames: usize,
     max_width: u32,
     translation: bool,
+    time_offset: bool,
     status: &JobStatus<RefineReport>,
 ) -> Result<(), JobError> {
     let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 2000));
-    let options = RefineOptions { max_width: max_width.clamp(64, 16384), translation, ..Default::default() };
+    let options = RefineOptions {
+        max_width: max_width.clamp(64, 16384),
+        translation,
+        time_offset,
+        readout_s: shared.recording.camera_readout_s().unwrap_or(0.0),
+        ..Default::default()
+    };
     let started = Instant::now();
     status.update(|s| {
         s.message = format!("loading and de-skewing {} frames", indices.len());
@@ -242,6 +249,7 @@ fn refine(
             report.evaluations = evaluations;
             report.seconds = seconds;
             report.assessment = result.assessment.clone();
+            report.time_offset_s = time_offset.then_some(result.time_offset_s);
         }
     });
     Ok(())
@@ -383,6 +391,7 @@ mod tests {
             frames: 1,
             max_width: 256,
             translation: false,
+            time_offset: false,
             status: status.clone(),
         };
         runner.run(job, || {});

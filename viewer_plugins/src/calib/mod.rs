@@ -76,6 +76,8 @@ pub struct CalibSettings {
     /// Finest working width of the refinement, pixels.
     pub refine_width: u32,
     pub refine_translation: bool,
+    /// Estimate the camera's time offset too (from 0; rolling-shutter aware when the recording says).
+    pub refine_time_offset: bool,
     /// Frames of the drift run (at most; spread evenly).
     pub drift_frames: usize,
     /// Also find each frame's best rotation (slower), to see drift in degrees.
@@ -95,6 +97,7 @@ impl Default for CalibSettings {
             refine_frames: 10,
             refine_width: 1024,
             refine_translation: true,
+            refine_time_offset: true,
             drift_frames: 100,
             drift_track: false,
         }

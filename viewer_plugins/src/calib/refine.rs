@@ -136,6 +136,9 @@ impl CalibPlugin {
                 ui.label(format!("{deg:.3}° / {:.2} cm from the current extrinsic", m * 100.0));
             }
         }
+        if let Some(offset) = report.time_offset_s {
+            ui.label(format!("camera time offset {:.2} ms (stamp minus true mid-exposure)", offset * 1e3));
+        }
         if let Some(assessment) = &report.assessment {
             assessment_lines(ui, assessment);
         }
@@ -155,6 +158,9 @@ impl CalibPlugin {
                     }
                 });
             ui.checkbox(&mut s.refine_translation, "translation too");
+            ui.checkbox(&mut s.refine_time_offset, "time offset too").on_hover_text(
+                "estimate the camera's time offset (stamp minus true mid-exposure) with the extrinsic, from 0",
+            );
             if running {
                 if ui.button("cancel").clicked()
                     && let Some(status) = &session.refine.status
@@ -174,6 +180,7 @@ impl CalibPlugin {
                     frames: s.refine_frames.max(1),
                     max_width: s.refine_width,
                     translation: s.refine_translation,
+                    time_offset: s.refine_time_offset,
                     status: status.clone(),
                 });
                 session.refine = RefineState { status: Some(status), applied: false };
