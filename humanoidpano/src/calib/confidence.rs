@@ -40,6 +40,10 @@ pub struct AssessOptions {
     pub min_motion_px: f64,
     /// Fewest frames for the jackknife.
     pub min_frames: usize,
+    /// Weak when the NID at the estimate is above this: image grey and LiDAR reflectivity share too little
+    /// information for any alignment to stand out. Picked from the realistic bench (docs/calibration.md):
+    /// the one scene whose result was wrong ended at 0.979 to 0.980, every other at 0.967 or below.
+    pub max_nid: f64,
     /// Other starts tried around the camera's vertical axis, evenly spaced (0: none): each refined briefly
     /// (rotation only, on the coarsest level); one that ends at a lower cost than the estimate means the
     /// estimate is a local minimum, the start outside the basin of the best alignment.
@@ -60,6 +64,7 @@ impl Default for AssessOptions {
             max_time_offset_s: 0.005,
             min_motion_px: 1.0,
             min_frames: 3,
+            max_nid: 0.975,
             basin_probes: 11,
             probe_evaluations: 120,
         }
@@ -98,6 +103,8 @@ impl Uncertainty {
 pub enum WeakReason {
     /// The jackknife needs `needed` frames with points.
     TooFewFrames { frames: usize, needed: usize },
+    /// The NID at the estimate is above the limit: too little shared information.
+    LittleSharedInformation { nid: f64, limit: f64 },
     /// A 10 ms change of the time offset moves the points `pixels` on average (2048-wide panorama).
     TooLittleMotion { pixels: f64 },
     /// The time offset's sigma is above the limit.
@@ -122,6 +129,10 @@ impl std::fmt::Display for WeakReason {
             Self::TooFewFrames { frames, needed } => {
                 write!(f, "{frames} frames with points; the uncertainty needs {needed}")
             }
+            Self::LittleSharedInformation { nid, limit } => write!(
+                f,
+                "image grey and LiDAR reflectivity share too little information: NID {nid:.4} > {limit}"
+            ),
             Self::TooLittleMotion { pixels } => write!(
                 f,
                 "too little motion for the time offset: 10 ms moves the points {pixels:.2} px (2048-wide)"
@@ -195,6 +206,10 @@ pub fn assess(
 ) -> Assessment {
     let motion = cost.time_sensitivity_px(estimate, timing, 0.010).map(|px| px * 2048.0 / cost_width(cost));
     let mut reasons = Vec::new();
+    let nid = cost.terms_timed(estimate, Some(timing)).nid;
+    if nid > options.max_nid {
+        reasons.push(WeakReason::LittleSharedInformation { nid, limit: options.max_nid });
+    }
     if estimated.time_offset
         && let Some(px) = motion
         && px < options.min_motion_px
