@@ -381,7 +381,7 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
         let stamp = |f: &recording::frames::Frame| f.scan.as_ref().map(|s| s.stamp_ns);
         assert_eq!(stamp(&a), stamp(&b));
     }
-    let log_times = |r: &Recording| r.all_messages().map(|m| m.log_time_ns).collect::<Vec<_>>();
+    let log_times = |r: &Recording| r.all_messages().iter().map(|m| m.log_time_ns).collect::<Vec<_>>();
     assert_eq!(log_times(&s.rec), log_times(&i.rec));
     assert!(
         write_corrected_copy(
