@@ -200,11 +200,12 @@ pub fn refine(
     let mut finest_cost = None;
     let finest_width = *widths.last().unwrap_or(&1);
     for (level, &width) in widths.iter().enumerate() {
-        // Coarser levels resolve less: their points per frame shrink with the width (at least 2000).
+        // Coarser levels resolve less: their points per frame shrink with the width (at least 5000, or all
+        // the cap allows).
         let mut level_cost = options.cost;
         let share = width as f64 / finest_width.max(1) as f64;
-        level_cost.max_points_per_frame =
-            ((options.cost.max_points_per_frame as f64 * share).ceil() as usize).max(2000);
+        let cap = options.cost.max_points_per_frame;
+        level_cost.max_points_per_frame = ((cap as f64 * share).ceil() as usize).max(cap.min(5000));
         let cost = AlignmentCost::new(frames, &estimate, width, level_cost)?;
         let width = cost.equirect().width;
         let rotation_step = options.rotation_step_px * std::f64::consts::TAU / width as f64;
