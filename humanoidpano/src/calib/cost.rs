@@ -319,6 +319,9 @@ struct PreparedFrame {
     row_phase: Vec<f32>,
     /// Indices into `positions` of the depth-edge points.
     edge_points: Vec<u32>,
+    /// `grey` (equalised) in 1/255 steps: a quarter of the memory, so an evaluation's samples stay in
+    /// cache (the 16-bin histogram does not resolve the difference).
+    grey8: Vec<u8>,
     reference_offset_s: f32,
     motion: Option<Motion>,
 }
@@ -465,6 +468,7 @@ impl AlignmentCost {
                     } else {
                         grey_raw.clone()
                     },
+                    grey8: grey.data.iter().map(|&x| (x.clamp(0.0, 1.0) * 255.0).round() as u8).collect(),
                     grey,
                     xyz: positions.iter().map(|p| p.to_array()).collect(),
                     positions,
@@ -651,11 +655,11 @@ fn project_timed(
     project(m, t, motion.moved(p, dt), w, h)
 }
 
-/// Bilinear sample of a `width` x `height` image at (u, v), as [`GreyImage::sample`] does (columns wrap,
-/// rows clamp; 0 for non-finite input) but without integer division on the hot path: `u` in [0, width), as
-/// [`project`] gives it.
+/// Bilinear sample in [0, 1] of a `width` x `height` image of 1/255 steps at (u, v), as
+/// [`GreyImage::sample`] does (columns wrap, rows clamp; 0 for non-finite input) but without integer
+/// division on the hot path: `u` in [0, width), as [`project`] gives it.
 #[inline(always)]
-fn sample_projected(data: &[f32], width: u32, height: u32, u: f32, v: f32) -> f32 {
+fn sample_projected(data: &[u8], width: u32, height: u32, u: f32, v: f32) -> f32 {
     let (w, h) = (width as usize, height as usize);
     if !(u.is_finite() && v.is_finite()) || w == 0 || h == 0 || data.len() < w * h {
         return 0.0;
@@ -675,11 +679,11 @@ fn sample_projected(data: &[f32], width: u32, height: u32, u: f32, v: f32) -> f3
     let fy = y - y0 as f32;
     let y1 = (y0 + 1).min(h - 1);
     let (r0, r1) = (y0 * w, y1 * w);
-    let at = |k: usize| data[k];
+    let at = |k: usize| f32::from(data[k]);
     let (a, b, c, e) = (at(r0 + x0), at(r0 + x1), at(r1 + x0), at(r1 + x1));
     let top = a + fx * (b - a);
     let bottom = c + fx * (e - c);
-    top + fy * (bottom - top)
+    (top + fy * (bottom - top)) * (1.0 / 255.0)
 }
 
 /// One evaluation's projection of a frame's points: the extrinsic as plain numbers, the motion and the
@@ -798,8 +802,8 @@ fn frame_statistics(
     );
     project_points(&sweep, &frame.xyz, &frame.row_phase, &mut us, &mut vs);
     for ((&u, &v), &ib) in us.iter().zip(&vs).zip(&frame.intensity_bins) {
-        let g = sample_projected(&frame.grey.data, frame.grey.width, frame.grey.height, u, v).clamp(0.0, 1.0)
-            * top;
+        let g =
+            sample_projected(&frame.grey8, frame.grey.width, frame.grey.height, u, v).clamp(0.0, 1.0) * top;
         let g0 = (g as usize).min(bins - 2);
         let f = g - g0 as f32;
         let row = ib as usize * bins;
@@ -886,14 +890,19 @@ mod tests {
 
     #[test]
     fn the_projected_sampler_reads_what_the_general_one_does() {
-        let data: Vec<f32> = (0..16 * 8).map(|k| ((k * 37) % 101) as f32 / 100.0).collect();
-        let g = GreyImage::from_raw(16, 8, data.clone()).unwrap();
-        let fast = |u: f32, v: f32| sample_projected(&data, 16, 8, u, v);
+        let bytes: Vec<u8> = (0..16 * 8).map(|k| ((k * 37) % 256) as u8).collect();
+        let g = GreyImage::from_raw(16, 8, bytes.iter().map(|&b| b as f32 / 255.0).collect()).unwrap();
+        let fast = |u: f32, v: f32| sample_projected(&bytes, 16, 8, u, v);
         // Across the wrap seam, the top and bottom rows and the interior.
         for k in 0..400 {
             let u = (k as f32 * 0.3917) % 16.0;
             let v = (k as f32 * 0.2113) % 8.0;
-            assert!((fast(u, v) - g.sample(u, v)).abs() < 1e-5, "({u}, {v})");
+            assert!(
+                (fast(u, v) - g.sample(u, v)).abs() < 1e-5,
+                "({u}, {v}): {} vs {}",
+                fast(u, v),
+                g.sample(u, v)
+            );
         }
         for (u, v) in
             [(0.0, 0.0), (15.99, 7.99), (0.2, 4.0), (15.7, 0.1), (16.0, 2.0), (-1.0, 2.0), (40.3, -3.0)]
@@ -901,7 +910,7 @@ mod tests {
             assert!((fast(u, v) - g.sample(u, v)).abs() < 1e-5, "({u}, {v})");
         }
         assert_eq!(fast(f32::NAN, 1.0), 0.0);
-        assert_eq!(sample_projected(&data[..10], 16, 8, 1.0, 1.0), 0.0);
+        assert_eq!(sample_projected(&bytes[..10], 16, 8, 1.0, 1.0), 0.0);
     }
 
     #[test]
