@@ -120,16 +120,44 @@ fn the_refine_button_asks_the_app_for_a_job_and_applies_its_result() -> anyhow::
     h.run();
     assert_eq!(h.state().plugin.pano_from_lidar(), Some(recorded), "nothing applies while it runs");
     h.get_by_label_contains("pass 1 level 2/3");
+    assert_eq!(h.state().plugin.time_offset_s(), 0.0);
     status.update(|s| {
         if let Some(r) = &mut s.value {
             r.initial_nid = Some(0.9);
             r.final_nid = Some(0.8);
+            r.time_offset_s = Some(0.0315);
         }
     });
     status.finish(Ok(()));
     h.run();
     assert_eq!(h.state().plugin.pano_from_lidar(), Some(best), "the result replaces the extrinsic");
+    assert_eq!(h.state().plugin.time_offset_s(), 0.0315, "and the estimated time offset the slider's");
     h.get_by_label_contains("NID 0.9000 -> 0.8000");
+    h.get_by_label_contains("camera time offset 31.50 ms");
+    // The next refinement starts from it; the corrected copy and the JSON carry it.
+    h.get_by_label("refine from the current extrinsic").click();
+    h.run();
+    let Some(Job::CalibRefine { init_time_offset_s, .. }) = h.state_mut().plugin.take_jobs().pop() else {
+        anyhow::bail!("expected a second refinement job");
+    };
+    assert_eq!(init_time_offset_s, 0.0315);
+    h.get_by_label("Export / import").click();
+    h.run();
+    h.get_by_label("write corrected MCAP copy").scroll_to_me();
+    h.run();
+    h.get_by_label("write corrected MCAP copy").click();
+    // A busy export repaints until its job ends: one step, not run.
+    h.step();
+    let Some(Job::CorrectedCopy { time_offset_s, document, status, .. }) =
+        h.state_mut().plugin.take_jobs().pop()
+    else {
+        anyhow::bail!("expected a corrected-copy job");
+    };
+    assert_eq!(time_offset_s, 0.0315);
+    let ms = pipeline::calib::files::time_offset_ms_from_json(&document)?;
+    assert!(ms.is_some_and(|ms| (ms - 31.5).abs() < 1e-9), "{ms:?} in {document}");
+    status.finish(Ok(()));
+    h.run();
     h.get_by_label("undo").click();
     h.run();
     assert_eq!(h.state().plugin.pano_from_lidar(), Some(recorded), "and undo restores it");

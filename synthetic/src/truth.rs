@@ -3,6 +3,8 @@
 
 use humanoidpano::Isometry3;
 use recording::file::Recording;
+use recording::frames::decode;
+use recording::msgs::decode::Decoded;
 use recording::{Error, Result};
 
 use crate::world::Realism;
@@ -71,9 +73,65 @@ pub fn truth_pano_from_lidar(recording: &Recording) -> Option<Result<Isometry3>>
     Some(isometry_from_json(text))
 }
 
+/// The true per-frame extrinsic of a recording made with `--drift-deg`: every `pano_from_lidar` on
+/// [`crate::recorder::TRUTH_TF_TOPIC`], with its stamp, in stamp order. `None` when the recording has no
+/// such topic (no drift, or not synthetic); an error when a message there is not a `TFMessage` or holds a
+/// non-finite transform. Scoring only.
+pub fn truth_drift(recording: &Recording) -> Option<Result<Vec<(u64, Isometry3)>>> {
+    let (channel, _) = recording.channel_by_topic(crate::recorder::TRUTH_TF_TOPIC)?;
+    let read = || -> Result<Vec<(u64, Isometry3)>> {
+        let mut out = Vec::with_capacity(recording.messages(channel).len());
+        for message in recording.messages(channel) {
+            let raw = recording.read(message)?;
+            let bad = |value: String| Error::InvalidValue {
+                what: format!("{} message", crate::recorder::TRUTH_TF_TOPIC),
+                value,
+            };
+            let Decoded::Tf(tf) = decode(&raw)? else {
+                return Err(bad("not a TFMessage".into()));
+            };
+            for t in &tf.transforms {
+                let e = t.parent_from_child;
+                if !(e.rotation.is_finite() && e.translation.is_finite()) {
+                    return Err(bad(format!("non-finite transform at {} ns", t.header.stamp_ns)));
+                }
+                out.push((t.header.stamp_ns, e));
+            }
+        }
+        out.sort_by_key(|&(stamp, _)| stamp);
+        Ok(out)
+    };
+    Some(read())
+}
+
+/// The true extrinsic at `stamp_ns` from [`truth_drift`]'s list: the sample at that stamp, else the nearest
+/// one (the truth is written once per panorama, at its stamp). `None` for an empty list.
+pub fn truth_at(truth: &[(u64, Isometry3)], stamp_ns: u64) -> Option<Isometry3> {
+    let k = truth.partition_point(|&(s, _)| s < stamp_ns);
+    let after = truth.get(k);
+    let before = k.checked_sub(1).and_then(|k| truth.get(k));
+    match (before, after) {
+        (Some(b), Some(a)) => Some(if stamp_ns - b.0 <= a.0 - stamp_ns { b.1 } else { a.1 }),
+        (Some(x), None) | (None, Some(x)) => Some(x.1),
+        (None, None) => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_nearest_truth_sample_is_taken() {
+        let at = |yaw: f64| Isometry3::from_yaw_pitch_roll(yaw, 0.0, 0.0, glam::DVec3::ZERO);
+        let truth = [(100, at(0.1)), (200, at(0.2)), (300, at(0.3))];
+        let yaw = |s: u64| truth_at(&truth, s).map(|t| t.yaw_pitch_roll().0);
+        assert!((yaw(200).unwrap() - 0.2).abs() < 1e-12);
+        assert!((yaw(240).unwrap() - 0.2).abs() < 1e-12);
+        assert!((yaw(260).unwrap() - 0.3).abs() < 1e-12);
+        assert!((yaw(5).unwrap() - 0.1).abs() < 1e-12 && (yaw(900).unwrap() - 0.3).abs() < 1e-12);
+        assert_eq!(truth_at(&[], 5), None);
+    }
 
     #[test]
     fn truth_json_round_trips() {

@@ -46,6 +46,17 @@ pub struct DriftPoint {
     /// Frame index on the timeline.
     pub index: usize,
     pub score: AlignmentScore,
+    /// A synthetic recording's true rotation at this frame relative to the run's extrinsic (rotation
+    /// vector, degrees; from `/synth/truth/tf`), for scoring the tracked one: never an input.
+    pub truth_rotation_deg: Option<[f64; 3]>,
+}
+
+impl DriftPoint {
+    /// How far the tracked rotation is from the truth, degrees (both relative to the run's extrinsic).
+    pub fn tracking_error_deg(&self) -> Option<f64> {
+        let (a, b) = (self.score.rotation_vector_deg?, self.truth_rotation_deg?);
+        Some(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+    }
 }
 
 /// Work a plugin asks the app to do.
@@ -55,12 +66,14 @@ pub enum Job {
     /// (`pipeline::calib::refine_recording`).
     CalibRefine {
         init: Isometry3,
+        /// The camera time offset to start from (or to keep, without `time_offset`), seconds.
+        init_time_offset_s: f64,
         frames: usize,
         /// Finest working width, pixels.
         max_width: u32,
         /// Refine the translation too (off: rotation only).
         translation: bool,
-        /// Estimate the camera's time offset too (from 0).
+        /// Estimate the camera's time offset too (from `init_time_offset_s`).
         time_offset: bool,
         status: Arc<JobStatus<RefineReport>>,
     },
@@ -75,12 +88,15 @@ pub enum Job {
     /// Save `text` as a file named after the open recording with `suffix` (e.g. `.calib.json`); the value
     /// is where it went.
     SaveText { suffix: String, text: String, status: Arc<JobStatus<String>> },
-    /// A copy of the open recording whose `/tf_static` carries `pano_from_lidar` (the input is never
-    /// modified), with `document` (our calibration JSON) in its metadata; the value is where it went.
+    /// A copy of the open recording whose `/tf_static` carries `pano_from_lidar` and whose panorama stamps
+    /// are moved back by `time_offset_s` (the input is never modified), with `document` (our calibration
+    /// JSON) in its metadata; the value is where it went.
     CorrectedCopy {
         pano_frame: String,
         lidar_frame: String,
         pano_from_lidar: Isometry3,
+        /// Camera stamp minus true mid-exposure, seconds (0: the stamps are copied as they are).
+        time_offset_s: f64,
         document: String,
         status: Arc<JobStatus<String>>,
     },

@@ -24,6 +24,13 @@ pub struct ViewFrame {
     /// The scan re-expressed in the LiDAR frame at the panorama stamp with the recording's odometry (`/tf`),
     /// filled by the app's loader; `None` without a scan, odometry or extrinsic.
     pub deskewed_points: Option<Arc<Vec<humanoidpano::LidarPoint>>>,
+    /// The LiDAR's motion at the panorama stamp, in its own frame (from `/tf` and the recorded extrinsic),
+    /// filled by the app's loader: what moves the de-skewed points to the camera's true time (a time offset,
+    /// rolling-shutter rows). `None` without odometry or extrinsic.
+    pub lidar_motion: Option<humanoidpano::calib::Motion>,
+    /// The camera's rolling-shutter readout (top row to bottom row), seconds, when the recording says
+    /// (`hpano.camera`); 0 otherwise.
+    pub readout_s: f64,
     /// The JPEG scale the panorama was decoded at (1: full size; 2, 4, 8: that fraction of each side).
     pub decode_denominator: u32,
     /// A sharper rectangle where a zoomed-in view looks (the app's loader decodes it in the background).
@@ -113,6 +120,8 @@ impl ViewFrame {
             pano_image,
             pano_error,
             deskewed_points: None,
+            lidar_motion: None,
+            readout_s: 0.0,
             decode_denominator: denominator,
             detail: None,
         }

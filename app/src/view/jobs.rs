@@ -95,9 +95,19 @@ fn web_service(shared: &Shared, job: Job) {
 #[cfg(not(target_arch = "wasm32"))]
 fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
     match job {
-        Job::CalibRefine { init, frames, max_width, translation, time_offset, status } => {
+        Job::CalibRefine {
+            init,
+            init_time_offset_s,
+            frames,
+            max_width,
+            translation,
+            time_offset,
+            status,
+        } => {
+            let request =
+                RefineRequest { init, init_time_offset_s, frames, max_width, translation, time_offset };
             on_thread("calibration refinement", status, wake, move |status| {
-                refine(&shared, &init, frames, max_width, translation, time_offset, status)
+                refine(&shared, &request, status)
             });
         }
         Job::CalibDrift { pano_from_lidar, frames, track, status } => {
@@ -112,8 +122,8 @@ fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
                 Ok(())
             });
         }
-        Job::CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document, status } => {
-            let copy = CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document };
+        Job::CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, time_offset_s, document, status } => {
+            let copy = CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, time_offset_s, document };
             on_thread("corrected copy", status, wake, move |status| {
                 corrected_copy(&shared.path, copy, status)
             });
@@ -142,11 +152,12 @@ struct CorrectedCopy {
     pano_frame: String,
     lidar_frame: String,
     pano_from_lidar: Isometry3,
+    time_offset_s: f64,
     document: String,
 }
 
 fn corrected_copy(recording: &Path, copy: CorrectedCopy, status: &JobStatus<String>) -> Result<(), JobError> {
-    let CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, document } = copy;
+    let CorrectedCopy { pano_frame, lidar_frame, pano_from_lidar, time_offset_s, document } = copy;
     status.update(|s| s.message = "copying the recording".into());
     let out = sibling(recording, ".calibrated.mcap").map_err(JobError::failed)?;
     let metadata = BTreeMap::from([("calibration_json".to_owned(), document)]);
@@ -157,7 +168,7 @@ fn corrected_copy(recording: &Path, copy: CorrectedCopy, status: &JobStatus<Stri
         &pano_frame,
         &lidar_frame,
         &pano_from_lidar,
-        0.0,
+        time_offset_s,
         metadata,
     )
     .map_err(JobError::from)?;
@@ -171,15 +182,29 @@ fn corrected_copy(recording: &Path, copy: CorrectedCopy, status: &JobStatus<Stri
     Ok(())
 }
 
-fn refine(
-    shared: &Shared,
-    init: &Isometry3,
+/// What [`Job::CalibRefine`] asks for.
+struct RefineRequest {
+    init: Isometry3,
+    init_time_offset_s: f64,
     frames: usize,
     max_width: u32,
     translation: bool,
     time_offset: bool,
+}
+
+fn refine(
+    shared: &Shared,
+    request: &RefineRequest,
     status: &JobStatus<RefineReport>,
 ) -> Result<(), JobError> {
+    let &RefineRequest { ref init, init_time_offset_s, frames, max_width, translation, time_offset } =
+        request;
+    if !(init_time_offset_s.is_finite() && init_time_offset_s.abs() <= 1.0) {
+        return Err(JobError::refused(format!(
+            "time offset {:.1} ms: must be within -1000..=1000 ms",
+            init_time_offset_s * 1e3
+        )));
+    }
     let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 2000));
     let options = RefineOptions {
         max_width: max_width.clamp(64, 16384),
@@ -201,7 +226,7 @@ fn refine(
         &shared.tf,
         &indices,
         init,
-        0.0,
+        init_time_offset_s,
         &options,
         ODOM_FRAME,
         &mut |pass, p| {
@@ -264,6 +289,13 @@ fn drift(
 ) -> Result<(), JobError> {
     status.update(|s| s.value = Some(Vec::new()));
     let options = DriftOptions { frames, track, ..DriftOptions::default() };
+    let (truth_at, truth_note) = drift_truth(&shared.recording);
+    let truth_deg = |stamp_ns: u64| {
+        truth_at(stamp_ns).map(|t| {
+            let d = humanoidpano::calib::delta_between(pano_from_lidar, &t);
+            [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]
+        })
+    };
     drift_over_recording(
         &shared.recording,
         &shared.frames,
@@ -274,15 +306,36 @@ fn drift(
         &mut |step| {
             status.update(|s| {
                 s.fraction = step.done as f32 / step.total as f32;
-                s.message = format!("{} of {} frames", step.done, step.total);
+                s.message = format!("{} of {} frames{truth_note}", step.done, step.total);
                 if let Some(points) = &mut s.value {
-                    points.push(DriftPoint { index: step.index, score: step.score });
+                    let truth_rotation_deg = truth_deg(step.score.stamp_ns);
+                    points.push(DriftPoint { index: step.index, score: step.score, truth_rotation_deg });
                 }
             })
         },
         &|| status.is_cancelled(),
     )?;
     Ok(())
+}
+
+/// The true extrinsic at a stamp of a synthetic drifting recording (`/synth/truth/tf`), for scoring the
+/// drift run's tracked rotations (never an input of the estimate), and a note for the progress line when the
+/// truth topic is there but unreadable (only the comparison is lost).
+type TruthAt = Box<dyn Fn(u64) -> Option<Isometry3>>;
+
+#[cfg(not(target_arch = "wasm32"))]
+fn drift_truth(recording: &recording::file::Recording) -> (TruthAt, String) {
+    match synthetic::truth::truth_drift(recording) {
+        Some(Ok(truth)) => (Box::new(move |ns| synthetic::truth::truth_at(&truth, ns)), String::new()),
+        Some(Err(e)) => (Box::new(|_| None), format!("; truth unreadable: {e}")),
+        None => (Box::new(|_| None), String::new()),
+    }
+}
+
+/// The browser build has no synthetic crate: no truth to compare with.
+#[cfg(target_arch = "wasm32")]
+fn drift_truth(_: &recording::file::Recording) -> (TruthAt, String) {
+    (Box::new(|_| None), String::new())
 }
 
 /// Why a calibration file could not be written beside the recording.
@@ -388,6 +441,7 @@ mod tests {
         let status = JobStatus::new();
         let job = Job::CalibRefine {
             init: start,
+            init_time_offset_s: 0.0,
             frames: 1,
             max_width: 256,
             translation: false,

@@ -441,9 +441,21 @@ pub fn load_view_frame(
     max_texture_side: usize,
 ) -> Result<ViewFrame, recording::Error> {
     let frame = frames::load_frame(recording, frames, index, tf)?;
-    let deskewed = pipeline::deskew::deskew_to_pano_stamp(&frame, tf, pipeline::deskew::DEFAULT_ODOM_FRAME);
+    let odom = pipeline::deskew::DEFAULT_ODOM_FRAME;
+    let deskewed = pipeline::deskew::deskew_to_pano_stamp(&frame, tf, odom);
+    let motion = frame.pano_from_lidar.and_then(|pano_from_lidar| {
+        pipeline::calib::frames::lidar_motion(
+            tf,
+            odom,
+            frame.pano_frame(),
+            frame.pano_stamp_ns,
+            &pano_from_lidar,
+        )
+    });
     let mut view = ViewFrame::decode_at(frame, width, max_texture_side);
     view.deskewed_points = deskewed.map(Arc::new);
+    view.lidar_motion = motion;
+    view.readout_s = recording.camera_readout_s().unwrap_or(0.0);
     Ok(view)
 }
 

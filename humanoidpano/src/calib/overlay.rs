@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::cost::{GreyImage, quantile_edges, visibility};
+use super::cost::{CameraTiming, GreyImage, Motion, quantile_edges, visibility};
 use crate::{Equirect, Isometry3, LidarPoint};
 
 /// One LiDAR point as drawn on the panorama.
@@ -47,6 +47,32 @@ pub fn overlay_points(
                 visible,
                 depth_edge,
             }
+        })
+        .collect()
+}
+
+/// `points` (LiDAR frame at the panorama stamp) moved with the LiDAR's `motion` to when the camera saw each
+/// one under `timing`: the stamp minus the time offset, plus the readout's share of the row it lands on
+/// through `pano_from_lidar` (top row first). The cost's model (`CalibFrame` with `reference_offset_s` 0),
+/// so that an overlay drawn from these shows what the refinement scores.
+pub fn at_camera_time(
+    points: &[LidarPoint],
+    pano_from_lidar: &Isometry3,
+    motion: &Motion,
+    timing: CameraTiming,
+) -> Vec<LidarPoint> {
+    let rotation = pano_from_lidar.rotation.as_quat();
+    let translation = pano_from_lidar.translation.as_vec3();
+    let (offset_s, readout_s) = (timing.offset_s as f32, timing.readout_s as f32);
+    points
+        .iter()
+        .map(|p| {
+            let q = rotation * p.position + translation;
+            // Row phase from the middle row: -1/2 at the top (latitude +90 deg), +1/2 at the bottom.
+            let lat = q.z.atan2((q.x * q.x + q.y * q.y).sqrt());
+            let phase = if lat.is_finite() { (-lat / std::f32::consts::PI).clamp(-0.5, 0.5) } else { 0.0 };
+            let dt = -offset_s + readout_s * phase;
+            LidarPoint { position: motion.moved(p.position, dt), ..*p }
         })
         .collect()
 }
@@ -178,5 +204,38 @@ mod tests {
         let o = overlay_points(&points, &yaw, eq);
         assert!((o[0].u - 170.0).abs() < 1e-3 && (o[0].v - 90.0).abs() < 1e-3, "{o:?}");
         assert!(o[0].visible && (o[0].range_m - 5.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn points_move_to_the_camera_time_of_their_row() {
+        let at = |x: f32, y: f32, z: f32| LidarPoint {
+            position: Vec3::new(x, y, z),
+            intensity: 1.0,
+            time_offset_ns: 0,
+        };
+        // Walking forward at 1 m/s along the LiDAR's +x; the camera shares the LiDAR's axes.
+        let motion = Motion { linear: Vec3::X, angular: Vec3::ZERO };
+        let points = [at(4.0, 0.0, 0.0), at(0.0, 0.0, 3.0), at(0.0, 0.0, -3.0)];
+        let late = CameraTiming { offset_s: 0.02, readout_s: 0.0 };
+        let moved = at_camera_time(&points, &Isometry3::IDENTITY, &motion, late);
+        // Stamped 20 ms late: the camera saw the world 20 mm earlier on the walk, the point 20 mm farther.
+        for (a, b) in points.iter().zip(&moved) {
+            assert!((b.position - a.position - Vec3::new(0.02, 0.0, 0.0)).length() < 1e-6, "{b:?}");
+        }
+        // A 30 ms rolling shutter: the top row 15 ms before the middle one, the bottom row 15 ms after.
+        let rolling = CameraTiming { offset_s: 0.0, readout_s: 0.03 };
+        let moved = at_camera_time(&points, &Isometry3::IDENTITY, &motion, rolling);
+        assert!((moved[0].position - points[0].position).length() < 1e-6, "the middle row");
+        assert!((moved[1].position.x - 0.015).abs() < 1e-6, "the top row: {:?}", moved[1]);
+        assert!((moved[2].position.x + 0.015).abs() < 1e-6, "the bottom row: {:?}", moved[2]);
+        // Turning at 1 rad/s about z, 10 ms late: a point ahead swings by 10 mrad the other way.
+        let turning = Motion { linear: Vec3::ZERO, angular: Vec3::Z };
+        let moved = at_camera_time(
+            &points[..1],
+            &Isometry3::IDENTITY,
+            &turning,
+            CameraTiming { offset_s: 0.01, readout_s: 0.0 },
+        );
+        assert!((moved[0].position - Vec3::new(4.0, 0.04, 0.0)).length() < 1e-6, "{:?}", moved[0]);
     }
 }

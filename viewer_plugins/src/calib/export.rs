@@ -12,11 +12,13 @@ use super::CalibPlugin;
 use crate::jobs::Job;
 use crate::view_frame::ViewFrame;
 
-/// The frames of an imported extrinsic, for the confirmation line.
+/// The frames of an imported extrinsic and its time offset (ms, when the text states one), for the
+/// confirmation line.
 #[derive(Clone, Debug, PartialEq)]
 struct Imported {
     parent_frame: String,
     child_frame: String,
+    time_offset_ms: Option<f64>,
 }
 
 /// What the export / import tab keeps between UI frames.
@@ -46,6 +48,13 @@ pub fn extrinsic_of(frame: &ViewFrame, pano_from_lidar: Isometry3) -> Extrinsic 
     e
 }
 
+/// The camera time offset (ms) an export form states: our JSON's `time_offset_ms`; the other forms carry
+/// none.
+pub fn import_time_offset_ms(text: &str) -> pipeline::Result<Option<f64>> {
+    let text = text.trim();
+    if text.starts_with('{') { formats::time_offset_ms_from_json(text) } else { Ok(None) }
+}
+
 /// Reads any of the export forms back.
 pub fn import(text: &str) -> pipeline::Result<Extrinsic> {
     let text = text.trim();
@@ -65,8 +74,14 @@ struct Form {
     suffix: &'static str,
 }
 
-fn forms(extrinsic: &Extrinsic) -> [Form; 3] {
-    let extra = serde_json::json!({ "method": "hpano viewer calibration plugin" });
+/// The forms of `extrinsic`; the JSON also states the camera time offset (the other forms have no place
+/// for it).
+fn forms(extrinsic: &Extrinsic, time_offset_s: f64) -> [Form; 3] {
+    let extra = serde_json::json!({
+        "method": "hpano viewer calibration plugin",
+        "time_offset_ms": time_offset_s * 1e3,
+        "time_offset_convention": "camera stamp minus the true mid-exposure time",
+    });
     [
         Form {
             title: "JSON (ours + koide3 T_lidar_camera)",
@@ -89,14 +104,15 @@ impl CalibPlugin {
             return;
         };
         let extrinsic = extrinsic_of(frame, current);
-        let forms = forms(&extrinsic);
+        let time_offset_s = self.session.time_offset_s;
+        let forms = forms(&extrinsic, time_offset_s);
         let busy = self.session.export.is_busy();
         egui::ScrollArea::vertical().id_salt("calib_export").show(ui, |ui| {
             for form in &forms {
                 self.form_block(ui, form, busy);
             }
             ui.horizontal(|ui| {
-                self.corrected_copy_button(ui, &extrinsic, current, &forms[0].text, busy);
+                self.corrected_copy_button(ui, &extrinsic, current, time_offset_s, &forms[0].text, busy);
                 save_outcome(ui, self.session.export.save.as_deref());
             });
             ui.separator();
@@ -136,14 +152,17 @@ impl CalibPlugin {
         ui: &mut Ui,
         extrinsic: &Extrinsic,
         current: Isometry3,
+        time_offset_s: f64,
         document: &str,
         busy: bool,
     ) {
         if ui
             .add_enabled(!busy, egui::Button::new("write corrected MCAP copy"))
-            .on_hover_text(
-                "<recording>.calibrated.mcap with this extrinsic on /tf_static; the recording is not modified",
-            )
+            .on_hover_text(format!(
+                "<recording>.calibrated.mcap with this extrinsic on /tf_static and the panorama stamps moved \
+                 by the time offset ({:.1} ms earlier); the recording is not modified",
+                time_offset_s * 1e3
+            ))
             .clicked()
         {
             let status = JobStatus::new();
@@ -151,6 +170,7 @@ impl CalibPlugin {
                 pano_frame: extrinsic.parent_frame.clone(),
                 lidar_frame: extrinsic.child_frame.clone(),
                 pano_from_lidar: current,
+                time_offset_s,
                 document: document.to_owned(),
                 status: status.clone(),
             });
@@ -160,7 +180,7 @@ impl CalibPlugin {
 
     /// The paste box, the import button and the last import's outcome.
     fn import_block(&mut self, ui: &mut Ui) {
-        ui.strong(
+        let label = ui.strong(
             "import: paste our JSON, koide3's calib.json, a URDF joint or a static_transform_publisher command",
         );
         let Self { session, .. } = self;
@@ -170,19 +190,30 @@ impl CalibPlugin {
                 .code_editor()
                 .desired_rows(3)
                 .desired_width(f32::INFINITY),
-        );
+        )
+        .labelled_by(label.id);
         ui.horizontal(|ui| {
             if ui.add_enabled(!state.import_text.trim().is_empty(), egui::Button::new("import")).clicked() {
-                state.import_outcome = Some(import(&state.import_text).map(|e| {
+                let text = &state.import_text;
+                state.import_outcome = Some(import(text).and_then(|e| {
+                    let time_offset_ms = import_time_offset_ms(text)?;
                     if let Some(editor) = &mut session.editor {
                         editor.set(e.parent_from_child);
                     }
-                    Imported { parent_frame: e.parent_frame, child_frame: e.child_frame }
+                    if let Some(ms) = time_offset_ms {
+                        session.time_offset_s = ms * 1e-3;
+                    }
+                    Ok(Imported { parent_frame: e.parent_frame, child_frame: e.child_frame, time_offset_ms })
                 }));
             }
             match &state.import_outcome {
                 Some(Ok(e)) => {
-                    ui.label(format!("imported {}_from_{} (undoable)", e.parent_frame, e.child_frame));
+                    let offset =
+                        e.time_offset_ms.map_or(String::new(), |ms| format!(", time offset {ms:.2} ms"));
+                    ui.label(format!(
+                        "imported {}_from_{} (undoable){offset}",
+                        e.parent_frame, e.child_frame
+                    ));
                 }
                 Some(Err(e)) => {
                     ui.colored_label(Color32::LIGHT_RED, e.to_string());
@@ -224,8 +255,14 @@ mod tests {
         let frame = frame_with(&ring(), Some(Isometry3::IDENTITY));
         let e = extrinsic_of(&frame, Isometry3::from_translation(DVec3::new(0.1, 0.0, -0.2)));
         assert_eq!((e.parent_frame.as_str(), e.child_frame.as_str()), ("pano", "livox_frame"));
-        for form in forms(&e) {
+        for form in forms(&e, 0.0315) {
             let back = import(&form.text).unwrap();
+            let ms = import_time_offset_ms(&form.text).unwrap();
+            if form.suffix == ".calib.json" {
+                assert!(ms.is_some_and(|ms| (ms - 31.5).abs() < 1e-9), "{ms:?}");
+            } else {
+                assert_eq!(ms, None);
+            }
             assert!(
                 back.parent_from_child.translation.distance(e.parent_from_child.translation) < 1e-9,
                 "{}",

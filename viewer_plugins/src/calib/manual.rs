@@ -6,27 +6,39 @@ use humanoidpano::Isometry3;
 use humanoidpano::calib::cost::CostTerms;
 use humanoidpano::calib::manual::{Axis, ManualEditor, StepSizes};
 
-use super::overlay::{DEPTH_EDGE_COLOUR, OverlayMode, frame_terms};
+use super::overlay::{DEPTH_EDGE_COLOUR, OverlayMode, drawn_points, frame_terms};
 use super::widgets::{background_texture, image_view, paint_dots};
 use super::{CalibPlugin, CalibSettings};
 use crate::colormap::legend;
 use crate::context::ViewerContext;
 use crate::view_frame::ViewFrame;
 
+/// What [`ManualState`]'s terms were computed for: stamp, recorded extrinsic, time correction and offset
+/// (its bits).
+type TermsKey = (u64, Isometry3, bool, u64);
+
 /// What the manual tab keeps between UI frames.
 #[derive(Debug, Default)]
 pub(super) struct ManualState {
-    /// This frame's terms at the recorded extrinsic: (stamp, recorded extrinsic, terms).
-    initial_terms: Option<(u64, Isometry3, Option<CostTerms>)>,
+    /// This frame's terms at the recorded extrinsic (the points timed as the overlay's).
+    initial_terms: Option<(TermsKey, Option<CostTerms>)>,
 }
 
 impl ManualState {
-    fn initial_terms(&mut self, frame: &ViewFrame, initial: Isometry3) -> Option<CostTerms> {
-        let stamp = frame.frame.stamp_ns;
-        if !matches!(&self.initial_terms, Some((s, i, _)) if *s == stamp && *i == initial) {
-            self.initial_terms = Some((stamp, initial, frame_terms(frame, &initial)));
+    fn initial_terms(
+        &mut self,
+        frame: &ViewFrame,
+        initial: Isometry3,
+        time_correction: bool,
+        time_offset_s: f64,
+    ) -> Option<CostTerms> {
+        let key = (frame.frame.stamp_ns, initial, time_correction, time_offset_s.to_bits());
+        if self.initial_terms.as_ref().is_none_or(|(k, _)| *k != key) {
+            let terms = drawn_points(frame, time_correction, &initial, time_offset_s)
+                .and_then(|points| frame_terms(frame, &points, &initial));
+            self.initial_terms = Some((key, terms));
         }
-        self.initial_terms.as_ref().and_then(|(_, _, t)| *t)
+        self.initial_terms.as_ref().and_then(|(_, t)| *t)
     }
 }
 
@@ -174,7 +186,9 @@ impl CalibPlugin {
             return;
         };
         let (current, initial) = (editor.current(), editor.initial());
-        let initial_terms = self.session.manual.initial_terms(frame, initial);
+        let offset = self.session.time_offset_s;
+        let correction = self.settings.time_correction;
+        let initial_terms = self.session.manual.initial_terms(frame, initial, correction, offset);
         let settings = self.settings.clone();
         let d = self.drawables_for(frame, current).clone();
         ui.horizontal_wrapped(|ui| {
@@ -197,6 +211,9 @@ impl CalibPlugin {
                     );
             }
             ui.label(format!("{} points, {} hidden, {} depth edges", d.scan_points, d.hidden, d.depth_edges));
+            if correction && !d.time_corrected {
+                ui.label("drawn as recorded (no odometry or extrinsic to time-correct with)");
+            }
             if let Some(note) = &d.note {
                 ui.label(note);
             }

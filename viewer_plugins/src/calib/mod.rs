@@ -17,12 +17,12 @@ use humanoidpano::calib::manual::{ManualEditor, StepSizes};
 use humanoidpano::calib::pairs::PointPair;
 use serde::{Deserialize, Serialize};
 
-pub use export::{extrinsic_of, import};
+pub use export::{extrinsic_of, import, import_time_offset_ms};
 pub use lidar::{LidarPanorama, LidarPanoramaError, prepare_lidar_panorama};
 pub use manual::{Nudge, key_nudge};
 pub use overlay::{
     BACKGROUND_WIDTH, CalibDrawables, LIVE_SCORE_WIDTH, OverlayDot, OverlayMode, PAIR_INLIER_DEG,
-    PairDrawable, background, frame_terms, grey_image, prepare,
+    PairDrawable, background, drawn_points, frame_terms, grey_image, prepare, scan_at_camera_time,
 };
 
 use crate::context::ViewerContext;
@@ -70,6 +70,9 @@ pub struct CalibSettings {
     pub auto_range: bool,
     /// Draw the points the camera cannot see (culled by the cost) too, dimmed.
     pub show_hidden: bool,
+    /// Draw (and score) the scan as the camera saw it: de-skewed to the panorama stamp and moved with the
+    /// odometry by the time offset (and the rolling-shutter rows); off: as recorded.
+    pub time_correction: bool,
     pub steps: StepSizes,
     /// Frames of the automatic refinement, spread evenly over the recording.
     pub refine_frames: usize,
@@ -93,6 +96,7 @@ impl Default for CalibSettings {
             max_range_m: 15.0,
             auto_range: true,
             show_hidden: false,
+            time_correction: true,
             steps: StepSizes::default(),
             refine_frames: 10,
             refine_width: 1024,
@@ -104,8 +108,9 @@ impl Default for CalibSettings {
     }
 }
 
-/// What the drawables were prepared for: frame stamp, settings, extrinsic and pairs.
-type CacheKey = (u64, CalibSettings, Isometry3, Vec<PointPair>);
+/// What the drawables were prepared for: frame stamp, settings, extrinsic, time offset (its bits) and
+/// pairs.
+type CacheKey = (u64, CalibSettings, Isometry3, u64, Vec<PointPair>);
 
 /// What the view holds between UI frames (none of it persisted): the editor all tabs share, and each
 /// tab's own state.
@@ -114,6 +119,9 @@ struct Session {
     /// The recording the editor belongs to (its display name and frame count).
     recording: Option<(String, usize)>,
     editor: Option<ManualEditor>,
+    /// The camera time offset being edited (stamp minus true mid-exposure), seconds: set by the slider, a
+    /// refinement that estimated it or an imported calibration; 0 when the recording changes.
+    time_offset_s: f64,
     /// Jobs asked for since the app last took them.
     outbox: Vec<Job>,
     /// The overlay of the manual and point-pairs tabs.
@@ -123,6 +131,36 @@ struct Session {
     refine: refine::RefineState,
     drift: drift::DriftState,
     export: export::ExportState,
+}
+
+/// Largest time offset the slider reaches, ms (USB video latency is tens of ms).
+pub const MAX_TIME_OFFSET_MS: f64 = 200.0;
+
+/// The time-offset slider and the overlay's time-correction toggle.
+fn time_offset_row(ui: &mut Ui, time_offset_s: &mut f64, time_correction: &mut bool) {
+    ui.horizontal_wrapped(|ui| {
+        let mut ms = *time_offset_s * 1e3;
+        let slider = egui::Slider::new(&mut ms, -MAX_TIME_OFFSET_MS..=MAX_TIME_OFFSET_MS)
+            .text("time offset")
+            .suffix(" ms")
+            .fixed_decimals(1)
+            .clamping(egui::SliderClamping::Never);
+        if ui
+            .add(slider)
+            .on_hover_text(
+                "camera stamp minus the true mid-exposure time: the overlay moves the points with the \
+                 odometry to when the camera saw them; exported with the extrinsic",
+            )
+            .changed()
+            && ms.is_finite()
+        {
+            *time_offset_s = ms * 1e-3;
+        }
+        ui.checkbox(time_correction, "time correction").on_hover_text(
+            "draw and score the scan as the camera saw it (de-skewed, moved by the time offset and the \
+             rolling-shutter rows); off: the scan as recorded",
+        );
+    });
 }
 
 /// The calibration plugin.
@@ -141,6 +179,11 @@ impl CalibPlugin {
     /// The extrinsic being edited (`None` until a frame with one was shown).
     pub fn pano_from_lidar(&self) -> Option<Isometry3> {
         self.session.editor.as_ref().map(ManualEditor::current)
+    }
+
+    /// The camera time offset being edited, seconds (stamp minus true mid-exposure).
+    pub fn time_offset_s(&self) -> f64 {
+        self.session.time_offset_s
     }
 
     /// The drawables of the last paint.
@@ -170,9 +213,11 @@ impl CalibPlugin {
 
     fn drawables_for(&mut self, frame: &ViewFrame, pano_from_lidar: Isometry3) -> &CalibDrawables {
         let pairs = &self.session.pairs.pairs;
-        let key = (frame.frame.stamp_ns, self.settings.clone(), pano_from_lidar, pairs.clone());
+        let offset = self.session.time_offset_s;
+        let key =
+            (frame.frame.stamp_ns, self.settings.clone(), pano_from_lidar, offset.to_bits(), pairs.clone());
         if self.session.cache.as_ref().is_none_or(|(k, _)| *k != key) {
-            let d = prepare(frame, &self.settings, &pano_from_lidar, pairs);
+            let d = prepare(frame, &self.settings, &pano_from_lidar, offset, pairs);
             self.session.cache = Some((key, d));
         }
         &self.session.cache.as_ref().expect("filled above").1
@@ -185,12 +230,12 @@ impl CalibPlugin {
         if session.refine.is_running() || drift_running || session.export.is_busy() {
             ui.ctx().request_repaint_after(std::time::Duration::from_millis(100));
         }
-        session.refine.apply_finished(session.editor.as_mut());
+        session.refine.apply_finished(session.editor.as_mut(), &mut session.time_offset_s);
     }
 
     /// The tabs, undo / redo / reset, and the extrinsic being edited.
     fn header(&mut self, ui: &mut Ui) {
-        let Self { tab, session, .. } = self;
+        let Self { tab, session, settings, .. } = self;
         ui.horizontal_wrapped(|ui| {
             for t in Tab::ALL {
                 ui.selectable_value(tab, t, t.label());
@@ -205,8 +250,13 @@ impl CalibPlugin {
             {
                 editor.redo();
             }
-            if ui.button("reset").on_hover_text("back to the recorded extrinsic (undoable)").clicked() {
+            if ui
+                .button("reset")
+                .on_hover_text("back to the recorded extrinsic (undoable) and a time offset of 0")
+                .clicked()
+            {
                 editor.reset();
+                session.time_offset_s = 0.0;
             }
         });
         let Some(editor) = &session.editor else { return };
@@ -226,6 +276,7 @@ impl CalibPlugin {
             ))
             .monospace(),
         );
+        time_offset_row(ui, &mut session.time_offset_s, &mut settings.time_correction);
     }
 
     /// Keyboard nudges and undo / redo while the pointer is over the view and no text field has focus.

@@ -1,12 +1,14 @@
 //! What the calibration view draws for one frame and extrinsic (pure): the LiDAR overlay dots, the point
 //! pairs measured against the extrinsic, the frame's alignment score and the image under the dots. No UI.
 
+use std::borrow::Cow;
+
 use egui::{Color32, ColorImage};
 use humanoidpano::calib::cost::{AlignmentCost, CostOptions, CostTerms};
-use humanoidpano::calib::overlay::{OverlayPoint, overlay_points};
+use humanoidpano::calib::overlay::{OverlayPoint, at_camera_time, overlay_points};
 use humanoidpano::calib::pairs::{PairResidual, PointPair, residuals};
-use humanoidpano::calib::{CalibFrame, GreyImage};
-use humanoidpano::{Equirect, Isometry3};
+use humanoidpano::calib::{CalibFrame, CameraTiming, GreyImage};
+use humanoidpano::{Equirect, Isometry3, LidarPoint};
 use serde::{Deserialize, Serialize};
 
 use super::CalibSettings;
@@ -68,6 +70,8 @@ pub struct CalibDrawables {
     pub hidden: usize,
     /// Points on the near side of a depth discontinuity.
     pub depth_edges: usize,
+    /// The points were moved to the camera's time ([`scan_at_camera_time`]); false: drawn as recorded.
+    pub time_corrected: bool,
     /// The range mode's colour scale, metres, and where it comes from.
     pub range_scale_m: (f32, f32),
     pub range_scale: ScaleSource,
@@ -88,11 +92,13 @@ pub const PAIR_INLIER_DEG: f64 = 1.0;
 pub const BACKGROUND_WIDTH: u32 = 1024;
 
 /// Projects the frame's scan through `pano_from_lidar` (visibility, depth edges, colours by `settings`),
-/// scores the frame at it and measures `pairs` against it (pure).
+/// scores the frame at it and measures `pairs` against it (pure). With `settings.time_correction` the
+/// points are those of [`scan_at_camera_time`] for a camera stamped `time_offset_s` late.
 pub fn prepare(
     frame: &ViewFrame,
     settings: &CalibSettings,
     pano_from_lidar: &Isometry3,
+    time_offset_s: f64,
     pairs: &[PointPair],
 ) -> CalibDrawables {
     let [width, height] = frame.pano_size;
@@ -108,7 +114,10 @@ pub fn prepare(
         return out;
     };
     out.scan_points = scan.points.len();
-    let points = overlay_points(&scan.points, pano_from_lidar, equirect);
+    let scan_points = drawn_points(frame, settings.time_correction, pano_from_lidar, time_offset_s);
+    out.time_corrected = matches!(scan_points, Some(Cow::Owned(_)));
+    let scan_points = scan_points.as_deref().unwrap_or(&scan.points);
+    let points = overlay_points(scan_points, pano_from_lidar, equirect);
     add_dots(&mut out, &points, settings);
     if out.dots.is_empty() {
         out.note = Some(match settings.overlay {
@@ -116,8 +125,40 @@ pub fn prepare(
             _ => format!("none of {} points can be drawn", scan.points.len()),
         });
     }
-    out.terms = frame_terms(frame, pano_from_lidar);
+    out.terms = frame_terms(frame, scan_points, pano_from_lidar);
     out
+}
+
+/// The scan points the overlay draws and scores: [`scan_at_camera_time`] (owned) with `time_correction`
+/// where the frame allows it, else the scan as recorded (borrowed); `None` without a scan.
+pub fn drawn_points<'a>(
+    frame: &'a ViewFrame,
+    time_correction: bool,
+    pano_from_lidar: &Isometry3,
+    time_offset_s: f64,
+) -> Option<Cow<'a, [LidarPoint]>> {
+    let timed = time_correction.then(|| scan_at_camera_time(frame, pano_from_lidar, time_offset_s)).flatten();
+    match timed {
+        Some(points) => Some(Cow::Owned(points)),
+        None => frame.frame.scan.as_ref().map(|s| Cow::Borrowed(&s.points[..])),
+    }
+}
+
+/// The frame's scan as the camera saw it under a time offset of `time_offset_s` (stamp minus true
+/// mid-exposure): de-skewed to the panorama stamp, then moved with the LiDAR's motion to each row's exposure
+/// (`humanoidpano::calib::overlay::at_camera_time`, the refinement's model, with the recording's
+/// rolling-shutter readout). `None` when the loader found no de-skewed points or no motion (no odometry or
+/// extrinsic): then the scan can only be drawn as recorded.
+pub fn scan_at_camera_time(
+    frame: &ViewFrame,
+    pano_from_lidar: &Isometry3,
+    time_offset_s: f64,
+) -> Option<Vec<LidarPoint>> {
+    let recorded = frame.frame.scan.as_ref()?.points.len();
+    let deskewed = frame.deskewed_points.as_deref().filter(|p| p.len() == recorded)?;
+    let motion = frame.lidar_motion.as_ref()?;
+    let timing = CameraTiming { offset_s: time_offset_s, readout_s: frame.readout_s };
+    Some(at_camera_time(deskewed, pano_from_lidar, motion, timing))
 }
 
 /// `pairs` with where their LiDAR points land under `pano_from_lidar` and their residuals.
@@ -167,15 +208,21 @@ fn range_scale(points: &[OverlayPoint], settings: &CalibSettings) -> ((f32, f32)
     percentile_range(visible, q_lo, q_hi).map_or(fixed, |r| (r, ScaleSource::Percentiles))
 }
 
-/// The alignment terms of this frame alone at `pano_from_lidar` (the refinement's cost on one frame; the
-/// scan as recorded, not de-skewed), at [`LIVE_SCORE_WIDTH`]. `None` without an image or a scan.
-pub fn frame_terms(frame: &ViewFrame, pano_from_lidar: &Isometry3) -> Option<CostTerms> {
-    let scan = frame.frame.scan.as_ref()?;
+/// The alignment terms of this frame's panorama and `points` (its scan, as drawn) alone at `pano_from_lidar`
+/// (the refinement's cost on one frame), at [`LIVE_SCORE_WIDTH`]. `None` without an image or points.
+pub fn frame_terms(
+    frame: &ViewFrame,
+    points: &[LidarPoint],
+    pano_from_lidar: &Isometry3,
+) -> Option<CostTerms> {
+    if points.is_empty() {
+        return None;
+    }
     let grey = grey_image(frame.pano_image.as_deref()?, LIVE_SCORE_WIDTH * 2)?;
     let calib = CalibFrame {
         stamp_ns: frame.frame.stamp_ns,
         grey,
-        points: scan.points.clone(),
+        points: points.to_vec(),
         reference_offset_s: 0.0,
         motion: None,
     };
@@ -244,11 +291,11 @@ mod tests {
     fn a_yaw_nudge_moves_every_drawn_point_sideways() {
         let frame = frame_with(&ring(), Some(Isometry3::IDENTITY));
         let settings = CalibSettings { show_hidden: true, ..Default::default() };
-        let before = prepare(&frame, &settings, &Isometry3::IDENTITY, &[]);
+        let before = prepare(&frame, &settings, &Isometry3::IDENTITY, 0.0, &[]);
         let mut editor = ManualEditor::new(Isometry3::IDENTITY);
         let steps = StepSizes { coarse_deg: 5.625, ..Default::default() };
         editor.nudge(Axis::Yaw, 1.0, true, &steps);
-        let after = prepare(&frame, &settings, &editor.current(), &[]);
+        let after = prepare(&frame, &settings, &editor.current(), 0.0, &[]);
         assert_eq!(before.dots.len(), after.dots.len());
         assert_eq!(before.scan_points, 760);
         // 64 px = 360 deg: 5.625 deg of yaw is 1 px to the left.
@@ -259,9 +306,35 @@ mod tests {
     }
 
     #[test]
+    fn the_time_correction_moves_the_points_to_the_camera_time() {
+        let mut frame = frame_with(&ring(), Some(Isometry3::IDENTITY));
+        let settings = CalibSettings { show_hidden: true, ..Default::default() };
+        let recorded = prepare(&frame, &settings, &Isometry3::IDENTITY, 0.02, &[]);
+        assert!(!recorded.time_corrected, "without motion the scan is drawn as recorded");
+        // Turning left at 1 rad/s: a camera stamped 20 ms late saw the world 0.02 rad further left.
+        frame.deskewed_points = frame.frame.scan.as_ref().map(|s| std::sync::Arc::new(s.points.clone()));
+        frame.lidar_motion =
+            Some(humanoidpano::calib::Motion { linear: glam::Vec3::ZERO, angular: glam::Vec3::Z });
+        let at_stamp = prepare(&frame, &settings, &Isometry3::IDENTITY, 0.0, &[]);
+        let late = prepare(&frame, &settings, &Isometry3::IDENTITY, 0.02, &[]);
+        assert!(late.time_corrected && at_stamp.time_corrected);
+        assert_eq!(at_stamp.dots, recorded.dots, "no offset, no motion of the points");
+        let width = frame.pano_size[0] as f32;
+        let expected = -(0.02f32).atan() / std::f32::consts::TAU * width;
+        for (a, b) in at_stamp.dots.iter().zip(&late.dots) {
+            let du = (b.u - a.u + width / 2.0).rem_euclid(width) - width / 2.0;
+            assert!((du - expected).abs() < 1e-3 && (b.v - a.v).abs() < 1e-2, "{a:?} -> {b:?}");
+        }
+        let off = CalibSettings { time_correction: false, ..settings };
+        let uncorrected = prepare(&frame, &off, &Isometry3::IDENTITY, 0.02, &[]);
+        assert!(!uncorrected.time_corrected);
+        assert_eq!(uncorrected.dots, recorded.dots, "the toggle off draws the scan as recorded");
+    }
+
+    #[test]
     fn overlay_modes_colour_cull_and_explain() {
         let frame = frame_with(&ring(), Some(Isometry3::IDENTITY));
-        let range = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, &[]);
+        let range = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, 0.0, &[]);
         assert!(range.hidden > 0, "the ring behind the near box is hidden");
         assert_eq!(range.dots.len(), range.scan_points - range.hidden);
         assert!(range.depth_edges > 0);
@@ -269,6 +342,7 @@ mod tests {
             &frame,
             &CalibSettings { show_hidden: true, ..Default::default() },
             &Isometry3::IDENTITY,
+            0.0,
             &[],
         );
         assert_eq!(shown.dots.len(), shown.scan_points);
@@ -276,6 +350,7 @@ mod tests {
             &frame,
             &CalibSettings { overlay: OverlayMode::Edges, ..Default::default() },
             &Isometry3::IDENTITY,
+            0.0,
             &[],
         );
         assert_eq!(edges.dots.len(), edges.depth_edges, "edge mode draws the depth-edge points only");
@@ -283,13 +358,14 @@ mod tests {
             &frame,
             &CalibSettings { overlay: OverlayMode::Intensity, ..Default::default() },
             &Isometry3::IDENTITY,
+            0.0,
             &[],
         );
         assert_ne!(intensity.dots.first().map(|d| d.color), intensity.dots.last().map(|d| d.color));
         let no_scan = {
             let mut f = frame.clone();
             f.frame.scan = None;
-            prepare(&f, &CalibSettings::default(), &Isometry3::IDENTITY, &[])
+            prepare(&f, &CalibSettings::default(), &Isometry3::IDENTITY, 0.0, &[])
         };
         assert!(no_scan.dots.is_empty() && no_scan.note.as_deref().unwrap().contains("scan"));
         // A flat grey image carries no information: NID is 1 whatever the extrinsic.
@@ -300,7 +376,7 @@ mod tests {
     #[test]
     fn range_colours_span_the_visible_points_unless_auto_is_off() {
         let frame = crate::panorama::tests::ring_at(&[1.0, 2.0, 3.0, 4.0, 5.0]);
-        let auto = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, &[]);
+        let auto = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, 0.0, &[]);
         assert_eq!((auto.dots.len(), auto.hidden, auto.range_scale), (5, 0, ScaleSource::Percentiles));
         // Positions 0.08 and 3.92 of the five sorted ranges.
         let (lo, hi) = auto.range_scale_m;
@@ -309,7 +385,7 @@ mod tests {
         assert_eq!(auto.dots[0].color, turbo(0.0).gamma_multiply(alpha));
         assert_eq!(auto.dots[4].color, turbo(1.0).gamma_multiply(alpha));
         let fixed = CalibSettings { auto_range: false, ..Default::default() };
-        let fixed = prepare(&frame, &fixed, &Isometry3::IDENTITY, &[]);
+        let fixed = prepare(&frame, &fixed, &Isometry3::IDENTITY, 0.0, &[]);
         assert_eq!((fixed.range_scale_m, fixed.range_scale), ((0.0, 15.0), ScaleSource::RangeLimits));
         assert_eq!(fixed.dots[4].color, turbo_range(5.0, 0.0, 15.0).gamma_multiply(alpha));
     }
@@ -327,13 +403,13 @@ mod tests {
                 PointPair { u, v, point_in_lidar }
             })
             .collect();
-        let at_truth = prepare(&frame, &CalibSettings::default(), &truth, &pairs);
+        let at_truth = prepare(&frame, &CalibSettings::default(), &truth, 0.0, &pairs);
         assert_eq!(at_truth.pairs.len(), 4);
         for p in &at_truth.pairs {
             assert!(p.residual.angle_deg < 1e-6 && p.residual.inlier, "{p:?}");
             assert!((p.projected_uv.0 as f64 - p.pair.u).abs() < 1e-3);
         }
-        let off = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, &pairs);
+        let off = prepare(&frame, &CalibSettings::default(), &Isometry3::IDENTITY, 0.0, &pairs);
         assert!(off.pairs.iter().all(|p| p.residual.angle_deg > 1.0 && !p.residual.inlier));
     }
 

@@ -27,16 +27,21 @@ impl RefineState {
         self.status.as_ref().is_some_and(|s| !s.is_finished())
     }
 
-    /// Applies a finished refinement once (undoable).
-    pub(super) fn apply_finished(&mut self, editor: Option<&mut ManualEditor>) {
+    /// Applies a finished refinement once (the extrinsic undoable; the time offset when it was estimated).
+    pub(super) fn apply_finished(&mut self, editor: Option<&mut ManualEditor>, time_offset_s: &mut f64) {
         let Some(status) = &self.status else { return };
         if self.applied {
             return;
         }
         let state = status.snapshot();
-        if let (Some(Ok(())), Some(best)) = (&state.finished, state.value.as_ref().and_then(|r| r.best)) {
+        if let (Some(Ok(())), Some(report)) = (&state.finished, state.value.as_ref())
+            && let Some(best) = report.best
+        {
             if let Some(editor) = editor {
                 editor.set(best);
+            }
+            if let Some(offset) = report.time_offset_s.filter(|s| s.is_finite()) {
+                *time_offset_s = offset;
             }
             self.applied = true;
         }
@@ -159,7 +164,8 @@ impl CalibPlugin {
                 });
             ui.checkbox(&mut s.refine_translation, "translation too");
             ui.checkbox(&mut s.refine_time_offset, "time offset too").on_hover_text(
-                "estimate the camera's time offset (stamp minus true mid-exposure) with the extrinsic, from 0",
+                "estimate the camera's time offset (stamp minus true mid-exposure) with the extrinsic, from \
+                 the slider's; off: the slider's is kept",
             );
             if running {
                 if ui.button("cancel").clicked()
@@ -177,6 +183,7 @@ impl CalibPlugin {
                 let status = JobStatus::new();
                 session.outbox.push(Job::CalibRefine {
                     init: current,
+                    init_time_offset_s: session.time_offset_s,
                     frames: s.refine_frames.max(1),
                     max_width: s.refine_width,
                     translation: s.refine_translation,
