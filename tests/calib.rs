@@ -384,7 +384,7 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
 }
 
 /// Drift, scored: on walks whose camera mount drifts (`--drift-deg`), each frame's tracked rotation (the
-/// viewer's and the review's drift run, warm-started frame to frame) follows the true per-frame extrinsic
+/// viewer's drift run: each frame with its two neighbours, warm-started frame to frame) follows the true per-frame extrinsic
 /// the recording carries on `/synth/truth/tf` (read back from the file, for scoring only).
 #[test]
 fn tracked_drift_follows_the_truth_topic() -> Result<()> {
@@ -440,7 +440,8 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         errors.len()
     ));
     eprintln!("{}", report.join("\n"));
-    // Measured: median 0.111 deg, worst 0.369 deg (issue 18 asks 0.1 deg: not met by single-frame tracking).
-    assert!(median <= 0.15 && worst <= 0.5, "{}", report.join("\n"));
+    // Measured: median 0.085 deg, worst 0.196 deg with each frame aligned with its two neighbours (0.111 and
+    // 0.369 deg on single frames). Issue 18 asks 0.1 deg worst: not met.
+    assert!(median <= 0.1 && worst <= 0.3, "{}", report.join("\n"));
     Ok(())
 }

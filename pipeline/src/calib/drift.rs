@@ -3,8 +3,8 @@
 
 use humanoidpano::Isometry3;
 use humanoidpano::calib::cost::CostOptions;
-use humanoidpano::calib::drift::{FrameScore, frame_scores, track_drift};
-use humanoidpano::calib::{delta_between, perturb};
+use humanoidpano::calib::drift::{FrameScore, frame_scores, track_windows};
+use humanoidpano::calib::perturb;
 use recording::file::Recording;
 use recording::frames::FrameIndex;
 use recording::tf::TfBuffer;
@@ -17,7 +17,8 @@ use crate::{Error, Result};
 pub struct DriftOptions {
     /// Frames scored, spread evenly over the recording (clamped to 1..=100 000).
     pub frames: usize,
-    /// Find each frame's best rotation (warm-started) instead of scoring the given extrinsic only.
+    /// Find each frame's best rotation (with its two neighbours in the recording, warm-started) instead of
+    /// scoring the given extrinsic only.
     pub track: bool,
     /// Working width of the panoramas, pixels.
     pub width_px: u32,
@@ -65,23 +66,43 @@ pub fn drift_over_recording(
             return Err(Error::Cancelled { done: k, total });
         }
         let at_frame = |cause: Error| Error::AtFrame { index: i, cause: Box::new(cause) };
-        let loaded =
-            load_calib_frames(recording, index, tf, &[i], pano_from_lidar, odom_frame).map_err(at_frame)?;
-        let Some(mut frame) = loaded.into_iter().next() else { continue };
-        frame.grey = frame.grey.at_most(width_px);
-        let one = std::slice::from_ref(&frame);
+        let load = |indices: &[usize]| -> Result<Vec<_>> {
+            let mut frames = load_calib_frames(recording, index, tf, indices, pano_from_lidar, odom_frame)
+                .map_err(at_frame)?;
+            for frame in &mut frames {
+                frame.grey = frame.grey.at_most(width_px);
+            }
+            Ok(frames)
+        };
+        let Some(own) = load(&[i])?.pop() else { continue };
+        let stamp_ns = own.stamp_ns;
+        let mut loaded = vec![own];
+        if track {
+            // Tracking aligns the frame with its neighbours in the recording (a tenth of a second either way
+            // at 10 Hz; the mount drifts over seconds): three times the points of one frame.
+            let neighbours: Vec<usize> =
+                [i.checked_sub(1), Some(i + 1).filter(|&n| n < index.len())].into_iter().flatten().collect();
+            loaded.extend(load(&neighbours)?);
+        }
         let score = if track {
-            let mut scores = track_drift(one, &previous, width_px, cost_options, &mut |_, _| true)
-                .map_err(|e| at_frame(e.into()))?;
+            let start = previous;
+            let mut scores = track_windows(
+                1,
+                &mut |_| std::mem::take(&mut loaded),
+                pano_from_lidar,
+                &start,
+                width_px,
+                cost_options,
+                &mut |_, _| true,
+            )
+            .map_err(|e| at_frame(e.into()))?;
             let Some(mut score) = scores.pop() else { continue };
             let v = score.rotation_vector_deg.unwrap_or_default().map(f64::to_radians);
-            previous = perturb(&previous, &[v[0], v[1], v[2], 0.0, 0.0, 0.0]);
-            let offset = delta_between(pano_from_lidar, &previous);
-            let v = [offset[0].to_degrees(), offset[1].to_degrees(), offset[2].to_degrees()];
-            score.rotation_vector_deg = Some(v);
-            score.rotation_offset_deg = Some((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt());
+            previous = perturb(pano_from_lidar, &[v[0], v[1], v[2], 0.0, 0.0, 0.0]);
+            score.stamp_ns = stamp_ns;
             score
         } else {
+            let one = &loaded[..1];
             let mut scores =
                 frame_scores(one, pano_from_lidar, width_px, cost_options).map_err(|e| at_frame(e.into()))?;
             let Some(score) = scores.pop() else { continue };
