@@ -115,7 +115,9 @@ impl CalibPlugin {
                 egui::Slider::new(&mut s.drift_frames, 2..=1000).logarithmic(true).text("frames"),
             );
             ui.checkbox(&mut s.drift_track, "track each frame's rotation")
-                .on_hover_text("per frame, the rotation that aligns it best: drift in degrees (slower)");
+                .on_hover_text(
+                "per frame, the rotation that aligns it and its two neighbours best: drift in degrees (slower)",
+            );
             if running {
                 if ui.button("cancel").clicked()
                     && let Some(status) = &session.drift.status
