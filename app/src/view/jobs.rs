@@ -413,6 +413,49 @@ mod tests {
         status.snapshot()
     }
 
+    /// The loader gives the calibration view what it needs to time-correct the overlay (de-skewed points and
+    /// the LiDAR's motion), and the slider's offset moves the drawn points by about the walk's motion.
+    #[test]
+    fn the_loaded_sample_frame_can_be_drawn_at_the_camera_time() {
+        let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(super::super::SAMPLE_WALK);
+        let opened = super::super::loader::open_source(super::super::loader::Source::Path(walk)).unwrap();
+        let view = super::super::loader::load_view_frame(
+            &opened.recording,
+            &opened.frames,
+            &opened.tf,
+            20,
+            1024,
+            8192,
+        )
+        .unwrap();
+        let motion = view.lidar_motion.expect("the walk has odometry and an extrinsic");
+        let speed = motion.linear.length();
+        assert!(speed > 0.2 && speed < 3.0, "walking: {speed} m/s");
+        let extrinsic = view.frame.pano_from_lidar.unwrap();
+        let settings = viewer_plugins::calib::CalibSettings { show_hidden: true, ..Default::default() };
+        let at_stamp = viewer_plugins::calib::prepare(&view, &settings, &extrinsic, 0.0, &[]);
+        let late = viewer_plugins::calib::prepare(&view, &settings, &extrinsic, 0.05, &[]);
+        assert!(at_stamp.time_corrected && late.time_corrected);
+        assert_eq!(at_stamp.dots.len(), late.dots.len());
+        let width = view.pano_size[0] as f32;
+        let moved: Vec<f32> = at_stamp
+            .dots
+            .iter()
+            .zip(&late.dots)
+            .map(|(a, b)| {
+                let du = (b.u - a.u + width / 2.0).rem_euclid(width) - width / 2.0;
+                (du * du + (b.v - a.v).powi(2)).sqrt()
+            })
+            .collect();
+        let mean = moved.iter().sum::<f32>() / moved.len() as f32;
+        eprintln!("walking {speed:.2} m/s: 50 ms moves the drawn points {mean:.2} px on average");
+        // 50 ms of walking: a few centimetres, so a few pixels at a few metres on a 1024-wide panorama.
+        assert!(mean > 0.05 && mean < 20.0, "mean move {mean} px");
+        let off = viewer_plugins::calib::CalibSettings { time_correction: false, ..settings };
+        let recorded = viewer_plugins::calib::prepare(&view, &off, &extrinsic, 0.05, &[]);
+        assert!(!recorded.time_corrected);
+    }
+
     #[test]
     fn drift_and_refinement_run_on_the_sample_walk() {
         let walk = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(super::super::SAMPLE_WALK);
