@@ -204,7 +204,9 @@ pub fn assess(
     estimated: Estimated,
     options: &AssessOptions,
 ) -> Assessment {
-    let motion = cost.time_sensitivity_px(estimate, timing, 0.010).map(|px| px * 2048.0 / cost_width(cost));
+    // How far 10 ms moves the points at the working width (once: the motion check and the time floor).
+    let px_per_10ms = cost.time_sensitivity_px(estimate, timing, 0.010);
+    let motion = px_per_10ms.map(|px| px * 2048.0 / cost_width(cost));
     let mut reasons = Vec::new();
     let nid = cost.terms_timed(estimate, Some(timing)).nid;
     if nid > options.max_nid {
@@ -216,7 +218,7 @@ pub fn assess(
     {
         reasons.push(WeakReason::TooLittleMotion { pixels: px });
     }
-    let uncertainty = jackknife(cost, estimate, timing, estimated, options);
+    let uncertainty = jackknife(cost, estimate, timing, estimated, options, px_per_10ms);
     match &uncertainty {
         None => reasons
             .push(WeakReason::TooFewFrames { frames: cost.frames_with_points(), needed: options.min_frames }),
@@ -286,13 +288,15 @@ fn cost_width(cost: &AlignmentCost) -> f64 {
 }
 
 /// The jackknife uncertainty and whether the estimate is a minimum (positive curvature in every direction
-/// the cost changes along). `None` with fewer than `options.min_frames` frames with points.
+/// the cost changes along); `px_per_10ms` (how far 10 ms moves the points, working width) sets the time
+/// offset's floor. `None` with fewer than `options.min_frames` frames with points.
 fn jackknife(
     cost: &AlignmentCost,
     estimate: &Isometry3,
     timing: &CameraTiming,
     estimated: Estimated,
     options: &AssessOptions,
+    px_per_10ms: Option<f64>,
 ) -> Option<(Uncertainty, bool)> {
     let weights = cost.frame_weights();
     let frames = weights.iter().filter(|&&w| w > 0.0).count();
@@ -375,7 +379,7 @@ fn jackknife(
     let m = leave_out.len() as f64;
     // The floor per parameter (physical units).
     let floor_rad = options.resolution_floor_px * std::f64::consts::TAU / cost_width(cost);
-    let px_per_s = cost.time_sensitivity_px(estimate, timing, 0.010).map(|px| px / 0.010);
+    let px_per_s = px_per_10ms.map(|px| px / 0.010);
     let floor = |p: usize| {
         if p < 3 {
             floor_rad
