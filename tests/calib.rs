@@ -385,14 +385,16 @@ fn exports_parse_back_and_the_corrected_copy_carries_the_new_extrinsic() -> Resu
 
 /// Drift, scored: on walks whose camera mount drifts (`--drift-deg`), each frame's tracked rotation (the
 /// viewer's drift run: each frame with its two neighbours, warm-started frame to frame) follows the true per-frame extrinsic
-/// the recording carries on `/synth/truth/tf` (read back from the file, for scoring only).
+/// the recording carries on `/synth/truth/tf` (read back from the file, for scoring only). A realistic walk's
+/// scans are de-skewed for the time offset a spatiotemporal refinement found first.
 #[test]
 fn tracked_drift_follows_the_truth_topic() -> Result<()> {
     use pipeline::calib::{DriftOptions, drift_over_recording};
     let dir = tempfile::tempdir()?;
     let mut report = Vec::new();
     let mut errors = Vec::new();
-    for (seed, realism) in [(2, Realism::default()), (5, Realism::default())] {
+    let mut realistic_errors = Vec::new();
+    for (seed, realism) in [(2, Realism::default()), (5, Realism::default()), (2, Realism::REALISTIC)] {
         let path = dir.path().join(format!("drift{seed}.mcap"));
         let world =
             World::new(SynthConfig { seed, duration_s: 3.0, drift_deg: 1.5, realism, ..Default::default() })?;
@@ -402,7 +404,11 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         let truth =
             synthetic::truth::truth_drift(&o.rec).context("a drift recording has its truth topic")??;
         assert_eq!(truth.len(), o.index.len(), "one truth per frame");
-        let options = DriftOptions { frames: 10, track: true, width_px: 1024 };
+        // A realistic camera runs late: its offset comes from a spatiotemporal refinement first (as a user
+        // calibrates before a drift run); the scans are then de-skewed for it.
+        let time_offset_s =
+            if realism == Realism::default() { 0.0 } else { refine_timed(&path, true)?.time_offset_s };
+        let options = DriftOptions { frames: 10, track: true, width_px: 1024, time_offset_s };
         let mut steps = Vec::new();
         drift_over_recording(
             &o.rec,
@@ -429,7 +435,7 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
                 step.index,
                 step.score.rotation_offset_deg.unwrap_or(f64::NAN)
             ));
-            errors.push(err);
+            if realism == Realism::default() { errors.push(err) } else { realistic_errors.push(err) }
         }
         assert!(largest_truth > 0.3, "the mount drifts: {largest_truth} deg\n{}", report.join("\n"));
     }
@@ -439,7 +445,13 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         "tracking error over {} frames: median {median:.3} deg, worst {worst:.3} deg",
         errors.len()
     ));
+    realistic_errors.sort_by(f64::total_cmp);
+    let (r_median, r_worst) =
+        (realistic_errors[realistic_errors.len() / 2], realistic_errors[realistic_errors.len() - 1]);
+    report.push(format!("realistic: median {r_median:.3} deg, worst {r_worst:.3} deg"));
     eprintln!("{}", report.join("\n"));
+    // Measured on the realistic walk: median 0.198 deg, worst 0.889 deg (the last frames lose the drift).
+    assert!(r_median <= 0.3, "{}", report.join("\n"));
     // Measured: median 0.085 deg, worst 0.196 deg with each frame aligned with its two neighbours (0.111 and
     // 0.369 deg on single frames). Issue 18 asks 0.1 deg worst: not met.
     assert!(median <= 0.1 && worst <= 0.3, "{}", report.join("\n"));

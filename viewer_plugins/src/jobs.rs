@@ -81,6 +81,8 @@ pub enum Job {
     /// with `track`, each frame's best rotation (`humanoidpano::calib::drift`).
     CalibDrift {
         pano_from_lidar: Isometry3,
+        /// The camera time offset the scans are de-skewed for (the slider's), seconds.
+        time_offset_s: f64,
         frames: usize,
         track: bool,
         status: Arc<JobStatus<Vec<DriftPoint>>>,

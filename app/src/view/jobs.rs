@@ -110,9 +110,10 @@ fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
                 refine(&shared, &request, status)
             });
         }
-        Job::CalibDrift { pano_from_lidar, frames, track, status } => {
+        Job::CalibDrift { pano_from_lidar, time_offset_s, frames, track, status } => {
+            let options = DriftOptions { frames, track, time_offset_s, ..DriftOptions::default() };
             on_thread("drift run", status, wake, move |status| {
-                drift(&shared, &pano_from_lidar, frames, track, status)
+                drift(&shared, &pano_from_lidar, &options, status)
             });
         }
         Job::SaveText { suffix, text, status } => {
@@ -283,12 +284,10 @@ fn refine(
 fn drift(
     shared: &Shared,
     pano_from_lidar: &Isometry3,
-    frames: usize,
-    track: bool,
+    options: &DriftOptions,
     status: &JobStatus<Vec<DriftPoint>>,
 ) -> Result<(), JobError> {
     status.update(|s| s.value = Some(Vec::new()));
-    let options = DriftOptions { frames, track, ..DriftOptions::default() };
     let (truth_at, truth_note) = drift_truth(&shared.recording);
     let truth_deg = |stamp_ns: u64| {
         truth_at(stamp_ns).map(|t| {
@@ -301,7 +300,7 @@ fn drift(
         &shared.frames,
         &shared.tf,
         pano_from_lidar,
-        &options,
+        options,
         ODOM_FRAME,
         &mut |step| {
             status.update(|s| {
@@ -465,8 +464,13 @@ mod tests {
         let frame = recording::frames::load_frame(&opened.recording, &opened.frames, 0, &opened.tf).unwrap();
         let recorded = frame.pano_from_lidar.unwrap();
         let status = JobStatus::new();
-        let job =
-            Job::CalibDrift { pano_from_lidar: recorded, frames: 3, track: true, status: status.clone() };
+        let job = Job::CalibDrift {
+            pano_from_lidar: recorded,
+            time_offset_s: 0.0,
+            frames: 3,
+            track: true,
+            status: status.clone(),
+        };
         runner.run(job, || {});
         let state = wait(&status);
         assert_eq!(state.finished, Some(Ok(())));

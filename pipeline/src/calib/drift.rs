@@ -9,7 +9,7 @@ use recording::file::Recording;
 use recording::frames::FrameIndex;
 use recording::tf::TfBuffer;
 
-use super::frames::{evenly_spaced, load_calib_frames};
+use super::frames::{evenly_spaced, load_calib_frames_at};
 use crate::{Error, Result};
 
 /// How a drift run samples and scores the recording.
@@ -22,11 +22,14 @@ pub struct DriftOptions {
     pub track: bool,
     /// Working width of the panoramas, pixels.
     pub width_px: u32,
+    /// The camera's time offset (stamp minus true mid-exposure), seconds: each scan is de-skewed to the
+    /// panorama's true exposure time (`load_calib_frames_at`); 0 takes the stamps as they are.
+    pub time_offset_s: f64,
 }
 
 impl Default for DriftOptions {
     fn default() -> Self {
-        Self { frames: 50, track: false, width_px: 1024 }
+        Self { frames: 50, track: false, width_px: 1024, time_offset_s: 0.0 }
     }
 }
 
@@ -55,7 +58,10 @@ pub fn drift_over_recording(
     progress: &mut dyn FnMut(DriftStep),
     cancelled: &dyn Fn() -> bool,
 ) -> Result<()> {
-    let DriftOptions { frames, track, width_px } = *options;
+    let DriftOptions { frames, track, width_px, time_offset_s } = *options;
+    if !(time_offset_s.is_finite() && time_offset_s.abs() <= 1.0) {
+        return Err(Error::InvalidTimeOffset { seconds: time_offset_s });
+    }
     let indices = evenly_spaced(index.len(), frames.clamp(1, 100_000));
     let total = indices.len();
     let cost_options = CostOptions::default();
@@ -67,8 +73,16 @@ pub fn drift_over_recording(
         }
         let at_frame = |cause: Error| Error::AtFrame { index: i, cause: Box::new(cause) };
         let load = |indices: &[usize]| -> Result<Vec<_>> {
-            let mut frames = load_calib_frames(recording, index, tf, indices, pano_from_lidar, odom_frame)
-                .map_err(at_frame)?;
+            let mut frames = load_calib_frames_at(
+                recording,
+                index,
+                tf,
+                indices,
+                pano_from_lidar,
+                odom_frame,
+                time_offset_s,
+            )
+            .map_err(at_frame)?;
             for frame in &mut frames {
                 frame.grey = frame.grey.at_most(width_px);
             }

@@ -124,10 +124,15 @@ impl CalibPlugin {
                 {
                     status.cancel();
                 }
-            } else if ui.button("score the run at the current extrinsic").clicked() {
+            } else if ui
+                .button("score the run at the current extrinsic")
+                .on_hover_text("the scans de-skewed for the time offset above")
+                .clicked()
+            {
                 let status = JobStatus::new();
                 session.outbox.push(Job::CalibDrift {
                     pano_from_lidar: current,
+                    time_offset_s: session.time_offset_s,
                     frames: s.drift_frames.max(2),
                     track: s.drift_track,
                     status: status.clone(),
