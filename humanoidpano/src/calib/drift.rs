@@ -46,23 +46,9 @@ pub fn frame_scores(
         .collect())
 }
 
-/// Per-frame rotation-only alignment (the lever arm held at `pano_from_lidar`'s), each frame warm-started
-/// from the previous one. `progress(done, total)` returns `false` to stop early (the frames done so far
-/// are returned).
-pub fn track_drift(
-    frames: &[CalibFrame],
-    pano_from_lidar: &Isometry3,
-    max_width: u32,
-    options: CostOptions,
-    progress: &mut dyn FnMut(usize, usize) -> bool,
-) -> Result<Vec<FrameScore>> {
-    let mut window = |k: usize| vec![frames[k].clone()];
-    track_windows(frames.len(), &mut window, pano_from_lidar, pano_from_lidar, max_width, options, progress)
-}
-
-/// [`track_drift`] over `count` windows of frames, `window(k)` giving the frames of the k-th (made one at a
-/// time, so overlapping windows share their frames' memory until then): each step aligns the frames of one
-/// window together (a frame and its neighbours, whose drift is the same within a few tenths of a second:
+/// Rotation-only alignment (the lever arm held at `start`'s) over `count` windows of frames, `window(k)`
+/// giving the frames of the k-th (made one at a time, so overlapping windows share their frames' memory
+/// until then): each step aligns the frames of one window together (a frame and its neighbours, whose drift is the same within a few tenths of a second:
 /// more points, less noise), starting from `start` and then from the previous window's best. Rotations are
 /// reported relative to `pano_from_lidar`; a score's stamp is its window's middle frame's.
 pub fn track_windows(
