@@ -147,11 +147,7 @@ fn shown_scan_points<'a>(
     out: &mut PanoramaDrawables,
 ) -> &'a [humanoidpano::LidarPoint] {
     let recorded = frame.frame.scan.as_ref().map_or(&[][..], |scan| &scan.points[..]);
-    let deskewed = frame
-        .deskewed_points
-        .as_deref()
-        .filter(|points| points.len() == recorded.len())
-        .map(|points| &points[..]);
+    let deskewed = frame.deskewed_scan();
     out.deskew_available = deskewed.is_some();
     match deskewed.filter(|_| settings.deskew) {
         Some(points) => {

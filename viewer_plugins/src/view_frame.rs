@@ -80,6 +80,13 @@ pub fn visible_part(visible: Rect, pano_size: [u32; 2]) -> Option<Rect> {
 }
 
 impl ViewFrame {
+    /// The de-skewed scan when the loader made one point per recorded point (so that indices still name the
+    /// recorded points); `None` otherwise.
+    pub fn deskewed_scan(&self) -> Option<&[humanoidpano::LidarPoint]> {
+        let recorded = self.frame.scan.as_ref().map_or(0, |scan| scan.points.len());
+        self.deskewed_points.as_deref().filter(|points| points.len() == recorded).map(|points| &points[..])
+    }
+
     /// Decodes the panorama of `frame` at full resolution, fitted under `max_texture_side` (see
     /// [`Self::decode_at`]).
     pub fn decode(frame: Frame, max_texture_side: usize) -> Self {

@@ -99,12 +99,11 @@ pub fn drift_over_recording(
             loaded.extend(load(&neighbours)?);
         }
         let score = if track {
-            let start = previous;
             let mut scores = track_windows(
                 1,
                 &mut |_| std::mem::take(&mut loaded),
                 pano_from_lidar,
-                &start,
+                &previous,
                 width_px,
                 cost_options,
                 &mut |_, _| true,

@@ -154,8 +154,8 @@ pub fn scan_at_camera_time(
     pano_from_lidar: &Isometry3,
     time_offset_s: f64,
 ) -> Option<Vec<LidarPoint>> {
-    let recorded = frame.frame.scan.as_ref()?.points.len();
-    let deskewed = frame.deskewed_points.as_deref().filter(|p| p.len() == recorded)?;
+    frame.frame.scan.as_ref()?;
+    let deskewed = frame.deskewed_scan()?;
     let motion = frame.lidar_motion.as_ref()?;
     let timing = CameraTiming { offset_s: time_offset_s, readout_s: frame.readout_s };
     Some(at_camera_time(deskewed, pano_from_lidar, motion, timing))
