@@ -4,6 +4,7 @@
 #   bash scripts/bench_calib.sh [SEEDS] [FRAME_COUNTS] [EXTRA_SYNTH_FLAGS...]
 #   e.g. bash scripts/bench_calib.sh 10 "5 10 20"           (realistic)
 #        bash scripts/bench_calib.sh 10 "10" --no-realistic   (the ideal world, for comparison)
+# PANO_WIDTH sets the panoramas' width (default 1024).
 # Writes the recordings and JSON under $BENCH_DIR (default target/bench_calib; BENCH_REUSE=1 keeps recordings
 # already there) and prints one line per run
 # and the distribution per frame count. Not part of CI.
@@ -34,7 +35,7 @@ deg, cm = r.uniform(1.5, 3.0), r.uniform(5.0, 10.0)
 print(*[deg * v / n for v in a], *[cm / 100 * v / m for v in t], r.uniform(5, 50))")"
   mcap="$dir/seed$seed.mcap"
   # The camera's true time offset (what the start of 0 is off by).
-  [ -n "${BENCH_REUSE:-}" ] && [ -e "$mcap" ] || "$hpano" synth --seed "$seed" --seconds 6 --pano-width 1024 "${realistic[@]}" --time-offset-ms "$dt" "$@" \
+  [ -n "${BENCH_REUSE:-}" ] && [ -e "$mcap" ] || "$hpano" synth --seed "$seed" --seconds 6 --pano-width "${PANO_WIDTH:-1024}" "${realistic[@]}" --time-offset-ms "$dt" "$@" \
     --miscalibrate "$yaw,$pitch,$roll deg; $x,$y,$z m" --out "$mcap" >/dev/null
   for frames in $counts; do
     "$hpano" calib "$mcap" --frames "$frames" --json >"$dir/seed$seed.f$frames.json"

@@ -208,6 +208,8 @@ fn calib_args(file: &Path, out: &Path, write_mcap: Option<PathBuf>) -> crate::ca
         init: None,
         json: true,
         max_width: 128,
+        coarsest_width: 256,
+        regions: (8, 4),
         rotation_only: false,
         write_json: Some(out.join("calib.json")),
         write_urdf: Some(out.join("calib.urdf")),

@@ -32,6 +32,14 @@ pub struct CalibArgs {
     /// Finest working width of the panorama, pixels.
     #[arg(long, default_value_t = 2048)]
     pub max_width: u32,
+    /// Width of the coarsest pyramid level, pixels (the first pass starts there; above --max-width: one
+    /// level).
+    #[arg(long, default_value_t = RefineOptions::default().coarsest_width)]
+    pub coarsest_width: u32,
+    /// The panorama's regions, COLSxROWS, each with its own joint histogram of the NID (1x1: one for the
+    /// whole image). Reflectivity follows the image grey differently per material; regions keep that apart.
+    #[arg(long, default_value = "8x4", value_parser = parse_regions)]
+    pub regions: (u8, u8),
     /// Keep the translation fixed (rotation only).
     #[arg(long)]
     pub rotation_only: bool,
@@ -58,6 +66,18 @@ pub struct CalibArgs {
     pub time_offset_ms: Option<f64>,
 }
 
+/// `COLSxROWS`, each 1..=64.
+fn parse_regions(text: &str) -> Result<(u8, u8), String> {
+    let parse = |s: &str| s.trim().parse::<u8>().ok().filter(|n| (1..=64).contains(n));
+    match text.split_once(['x', 'X']) {
+        Some((c, r)) => match (parse(c), parse(r)) {
+            (Some(c), Some(r)) => Ok((c, r)),
+            _ => Err(format!("{text:?}: columns and rows must each be 1..=64")),
+        },
+        None => Err(format!("{text:?}: expected COLSxROWS, e.g. 8x4")),
+    }
+}
+
 fn run_refinement(
     source: &Source,
     indices: &[usize],
@@ -67,6 +87,11 @@ fn run_refinement(
 ) -> anyhow::Result<(RefineResult, usize)> {
     let options = RefineOptions {
         max_width: args.max_width,
+        coarsest_width: args.coarsest_width,
+        cost: humanoidpano::calib::cost::CostOptions {
+            regions: args.regions,
+            ..RefineOptions::default().cost
+        },
         translation: !args.rotation_only,
         time_offset: !args.fixed_time_offset,
         readout_s: source.recording.camera_readout_s().unwrap_or(0.0),
@@ -129,6 +154,9 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     }
     if !(64..=16384).contains(&args.max_width) {
         bail!("--max-width {}: must be within 64..=16384", args.max_width);
+    }
+    if !(16..=16384).contains(&args.coarsest_width) {
+        bail!("--coarsest-width {}: must be within 16..=16384", args.coarsest_width);
     }
     let source = Source::open(&args.file)?;
     if source.frames.is_empty() {

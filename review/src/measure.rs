@@ -439,7 +439,7 @@ fn quick_refinement(
         max_width: width,
         evaluations_per_level: 200,
         restarts: 1,
-        cost: CostOptions { max_points_per_frame: 5_000, ..CostOptions::default() },
+        cost: CostOptions { max_points_per_frame: 5_000, ..RefineOptions::default().cost },
         // The two halves' disagreement is this run's spread; the jackknife is not needed.
         assess: None,
         ..RefineOptions::default()

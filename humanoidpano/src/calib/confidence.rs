@@ -2,7 +2,8 @@
 //! local quadratic model (a jackknife over frames), how much the camera's time offset moves the points, and
 //! a verdict with its reasons. No optimiser and no I/O.
 //!
-//! The cost is the NID of one joint histogram over all frames. Around the estimate `x*` it is modelled as
+//! The cost is the NID of joint histograms (one per panorama region, see `CostOptions::regions`) pooled
+//! over all frames. Around the estimate `x*` it is modelled as
 //! the point-weighted sum of the frames' own NIDs, each a quadratic `c_k(x) ~ c_k + g_k.x + x.H_k.x / 2`
 //! measured by one central-difference stencil (every stencil point scores all frames at once). Without frame
 //! `k` the minimum moves to `x_-k = -(H - w_k H_k)^-1 (g - w_k g_k)`; the jackknife variance of those is the

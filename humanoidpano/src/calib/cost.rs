@@ -317,6 +317,8 @@ struct PreparedFrame {
     /// Per point its row's exposure relative to the middle row, as a fraction of the readout in
     /// [-0.5, 0.5], judged at the reference extrinsic (a few pixels' move changes it by < 1 %).
     row_phase: Vec<f32>,
+    /// Per point its region's index (row-major, see [`CostOptions::regions`]).
+    region: Vec<u16>,
     /// Indices into `positions` of the depth-edge points.
     edge_points: Vec<u32>,
     /// `grey` (equalised) in 1/255 steps: a quarter of the memory, so an evaluation's samples stay in
@@ -343,6 +345,11 @@ pub struct CostOptions {
     /// Points nearer to the LiDAR than this are dropped (the robot's own body).
     pub min_range_m: f32,
     pub max_range_m: f32,
+    /// The panorama's regions, columns x rows, each with its own joint histogram (1 x 1: one for the whole
+    /// image). How LiDAR reflectivity follows the image grey varies with the material; a region sees few
+    /// materials, so its histogram stays sharp where one global histogram mixes them. Each point's region
+    /// is fixed where it lands at the level's reference extrinsic.
+    pub regions: (u8, u8),
 }
 
 impl Default for CostOptions {
@@ -355,6 +362,7 @@ impl Default for CostOptions {
             occlusion_ratio: 0.8,
             min_range_m: 0.3,
             max_range_m: 30.0,
+            regions: (1, 1),
         }
     }
 }
@@ -392,6 +400,13 @@ impl AlignmentCost {
                 name: "bins",
                 value: options.bins.to_string(),
                 reason: "must be 2 ..= 256",
+            });
+        }
+        if options.regions.0 == 0 || options.regions.1 == 0 {
+            return Err(Error::InvalidOption {
+                name: "regions",
+                value: format!("{}x{}", options.regions.0, options.regions.1),
+                reason: "must be at least 1x1",
             });
         }
         if !(options.min_range_m >= 0.0 && options.max_range_m > options.min_range_m) {
@@ -436,8 +451,14 @@ impl AlignmentCost {
                 };
                 let (m, t) = split(reference);
                 let (w, h) = (grey_raw.width as f32, grey_raw.height as f32);
-                // (pixel key, row phase, point, depth edge) of the visible points, sorted by pixel.
-                let mut seen: Vec<(u32, f32, &LidarPoint, bool)> = points
+                let (rx, ry) = (u16::from(options.regions.0), u16::from(options.regions.1));
+                let region_of = |u: f32, v: f32| {
+                    let c = ((u / w * rx as f32).max(0.0) as u16).min(rx - 1);
+                    let r = ((v / h * ry as f32).max(0.0) as u16).min(ry - 1);
+                    r * rx + c
+                };
+                // (pixel key, row phase, point, depth edge, region) of the visible points, sorted by pixel.
+                let mut seen: Vec<(u32, f32, &LidarPoint, bool, u16)> = points
                     .iter()
                     .enumerate()
                     .filter(|&(k, _)| vis.visible[k])
@@ -445,7 +466,7 @@ impl AlignmentCost {
                         let (u, v, _) = project(&m, t, p.position, w, h);
                         let row = v.clamp(0.0, h - 1.0) as u32;
                         let key = row * grey_raw.width + (u.clamp(0.0, w - 1.0) as u32);
-                        (key, (v / h).clamp(0.0, 1.0) - 0.5, p, vis.depth_edge[k])
+                        (key, (v / h).clamp(0.0, 1.0) - 0.5, p, vis.depth_edge[k], region_of(u, v))
                     })
                     .collect();
                 seen.sort_by_key(|s| s.0);
@@ -453,7 +474,9 @@ impl AlignmentCost {
                 let mut intensity_bins = Vec::with_capacity(seen.len());
                 let mut row_phase = Vec::with_capacity(seen.len());
                 let mut edge_points = Vec::new();
-                for (_, phase, p, edge) in seen {
+                let mut region = Vec::with_capacity(seen.len());
+                for (_, phase, p, edge, r) in seen {
+                    region.push(r);
                     if edge {
                         edge_points.push(positions.len() as u32);
                     }
@@ -474,6 +497,7 @@ impl AlignmentCost {
                     positions,
                     intensity_bins,
                     row_phase,
+                    region,
                     edge_points,
                     reference_offset_s: frame.reference_offset_s as f32,
                     motion: frame.motion,
@@ -486,6 +510,11 @@ impl AlignmentCost {
         }
         let equirect = prepared[0].grey.equirect();
         Ok(Self { frames: prepared, options, equirect })
+    }
+
+    /// How many regions (joint histograms) one evaluation fills.
+    fn region_count(&self) -> usize {
+        usize::from(self.options.regions.0) * usize::from(self.options.regions.1)
     }
 
     /// The working resolution.
@@ -527,13 +556,15 @@ impl AlignmentCost {
 
     /// [`AlignmentCost::terms`] with the camera's timing (see [`AlignmentCost::cost_timed`]).
     pub fn terms_timed(&self, pano_from_lidar: &Isometry3, timing: Option<&CameraTiming>) -> CostTerms {
-        let bins = self.options.bins;
+        let (bins, regions) = (self.options.bins, self.region_count());
         let (hist, edge_sum, edge_n) = self
             .frames
             .par_iter()
-            .map(|f| frame_statistics(f, pano_from_lidar, timing, bins, self.options.edge_weight > 0.0))
+            .map(|f| {
+                frame_statistics(f, pano_from_lidar, timing, bins, regions, self.options.edge_weight > 0.0)
+            })
             .reduce(
-                || (vec![0.0; bins * bins], 0.0, 0usize),
+                || (vec![0.0; regions * bins * bins], 0.0, 0usize),
                 |(mut h, s, n), (h2, s2, n2)| {
                     h.iter_mut().zip(&h2).for_each(|(a, b)| *a += b);
                     (h, s + s2, n + n2)
@@ -541,7 +572,7 @@ impl AlignmentCost {
             );
         let points = hist.iter().sum::<f64>().round() as usize;
         CostTerms {
-            nid: nid(&hist, bins),
+            nid: regional_nid(&hist, bins),
             edge: if edge_n > 0 { 1.0 - edge_sum / edge_n as f64 } else { 1.0 },
             points,
         }
@@ -554,10 +585,15 @@ impl AlignmentCost {
 
     /// Each frame's NID alone, with the camera's timing (see [`AlignmentCost::cost_timed`]).
     pub fn frame_nids_timed(&self, pano_from_lidar: &Isometry3, timing: &CameraTiming) -> Vec<f64> {
-        let bins = self.options.bins;
+        let (bins, regions) = (self.options.bins, self.region_count());
         self.frames
             .par_iter()
-            .map(|f| nid(&frame_statistics(f, pano_from_lidar, Some(timing), bins, false).0, bins))
+            .map(|f| {
+                regional_nid(
+                    &frame_statistics(f, pano_from_lidar, Some(timing), bins, regions, false).0,
+                    bins,
+                )
+            })
             .collect()
     }
 
@@ -620,13 +656,13 @@ impl AlignmentCost {
         pano_from_lidar: &Isometry3,
         timing: Option<&CameraTiming>,
     ) -> Vec<CostTerms> {
-        let bins = self.options.bins;
+        let (bins, regions) = (self.options.bins, self.region_count());
         self.frames
             .par_iter()
             .map(|f| {
-                let (hist, s, n) = frame_statistics(f, pano_from_lidar, timing, bins, true);
+                let (hist, s, n) = frame_statistics(f, pano_from_lidar, timing, bins, regions, true);
                 CostTerms {
-                    nid: nid(&hist, bins),
+                    nid: regional_nid(&hist, bins),
                     edge: if n > 0 { 1.0 - s / n as f64 } else { 1.0 },
                     points: f.positions.len(),
                 }
@@ -767,6 +803,7 @@ fn frame_statistics(
     pano_from_lidar: &Isometry3,
     timing: Option<&CameraTiming>,
     bins: usize,
+    regions: usize,
     with_edges: bool,
 ) -> (Vec<f64>, f64, usize) {
     let (m, t) = split(pano_from_lidar);
@@ -787,7 +824,7 @@ fn frame_statistics(
         }
         None => project(&m, t, p, w, h),
     };
-    let mut hist = vec![0.0f32; bins * bins];
+    let mut hist = vec![0.0f32; regions * bins * bins];
     let top = (bins - 1) as f32;
     // Two phases: every point's pixel first (a loop the compiler vectorises), then the samples and the
     // histogram (gathers and scatters, scalar).
@@ -801,12 +838,12 @@ fn frame_statistics(
         h,
     );
     project_points(&sweep, &frame.xyz, &frame.row_phase, &mut us, &mut vs);
-    for ((&u, &v), &ib) in us.iter().zip(&vs).zip(&frame.intensity_bins) {
+    for (((&u, &v), &ib), &region) in us.iter().zip(&vs).zip(&frame.intensity_bins).zip(&frame.region) {
         let g =
             sample_projected(&frame.grey8, frame.grey.width, frame.grey.height, u, v).clamp(0.0, 1.0) * top;
         let g0 = (g as usize).min(bins - 2);
         let f = g - g0 as f32;
-        let row = ib as usize * bins;
+        let row = (region as usize * bins + ib as usize) * bins;
         if let Some(cells) = hist.get_mut(row + g0..row + g0 + 2) {
             cells[0] += 1.0 - f;
             cells[1] += f;
@@ -823,6 +860,24 @@ fn frame_statistics(
     }
     let n = if with_edges { frame.edge_points.len() } else { 0 };
     (hist.into_iter().map(f64::from).collect(), edge_sum, n)
+}
+
+/// The point-weighted mean of the NIDs of consecutive `bins` x `bins` joint histograms (one per region), 1
+/// without points.
+pub fn regional_nid(hist: &[f64], bins: usize) -> f64 {
+    let cells = bins * bins;
+    if cells == 0 || hist.len() % cells != 0 {
+        return 1.0;
+    }
+    let (mut sum, mut total) = (0.0, 0.0);
+    for region in hist.chunks_exact(cells) {
+        let n: f64 = region.iter().sum();
+        if n > 0.0 {
+            sum += n * nid(region, bins);
+            total += n;
+        }
+    }
+    if total > 0.0 { sum / total } else { 1.0 }
 }
 
 /// Normalised information distance of a `bins` x `bins` joint histogram: (H(X,Y) - I(X;Y)) / H(X,Y).
@@ -852,6 +907,7 @@ pub fn nid(hist: &[f64], bins: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calib::perturb;
     use glam::DVec3;
 
     #[test]
@@ -867,6 +923,78 @@ mod tests {
         assert!((nid(&uniform, 4) - 1.0).abs() < 1e-12);
         assert_eq!(nid(&[0.0; 16], 4), 1.0);
         assert_eq!(nid(&[1.0; 3], 4), 1.0);
+    }
+
+    #[test]
+    fn regional_nid_is_the_point_weighted_mean_of_the_regions() {
+        let mut diag = vec![0.0; 16];
+        for k in 0..4 {
+            diag[k * 4 + k] = 30.0 / 4.0;
+        }
+        let uniform = vec![1.0; 16];
+        // One region: the plain NID.
+        assert_eq!(regional_nid(&uniform, 4), nid(&uniform, 4));
+        // 30 points at NID 0 and 16 at NID 1; an empty region counts for nothing.
+        let two: Vec<f64> = [diag.clone(), uniform.clone(), vec![0.0; 16]].concat();
+        assert!((regional_nid(&two, 4) - 16.0 / 46.0).abs() < 1e-12);
+        assert_eq!(regional_nid(&[0.0; 32], 4), 1.0);
+        assert_eq!(regional_nid(&[1.0; 20], 4), 1.0);
+        // Two materials, reflectivity following the grey in one and its inverse in the other: apart, each
+        // region's Y is X's function (NID 0); pooled, every X has two Y values (H(X,Y) = 3, I = 1 bit).
+        let mut anti = vec![0.0; 16];
+        for k in 0..4 {
+            anti[k * 4 + 3 - k] = 30.0 / 4.0;
+        }
+        let pooled: Vec<f64> = diag.iter().zip(&anti).map(|(a, b)| a + b).collect();
+        assert!((nid(&pooled, 4) - 2.0 / 3.0).abs() < 1e-12);
+        assert!(regional_nid(&[diag, anti].concat(), 4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn regions_keep_two_materials_apart_in_the_cost() {
+        // A 128 x 64 panorama and one point per pixel 5 m away; reflectivity follows the grey in the left
+        // half and its inverse in the right half (two materials).
+        let (w, h) = (128u32, 64u32);
+        let grey_at = |c: u32, r: u32| {
+            let (x, y) = (c as f32 / w as f32 * TAU * 3.0, r as f32 / h as f32 * PI * 4.0);
+            0.5 + 0.25 * x.sin() + 0.2 * y.cos()
+        };
+        let grey: Vec<f32> = (0..h).flat_map(|r| (0..w).map(move |c| grey_at(c, r))).collect();
+        let mut points = Vec::new();
+        for r in 6..h - 6 {
+            for c in 0..w {
+                let (u, v) = (c as f32 + 0.5, r as f32 + 0.5);
+                let (phi, lat) = ((0.5 - u / w as f32) * TAU, (0.5 - v / h as f32) * PI);
+                let dir = Vec3::new(lat.cos() * phi.cos(), lat.cos() * phi.sin(), lat.sin());
+                let g = grey_at(c, r);
+                let intensity = 255.0 * if c < w / 2 { g } else { 1.0 - g };
+                points.push(LidarPoint { position: 5.0 * dir, intensity, ..Default::default() });
+            }
+        }
+        let frame = CalibFrame {
+            stamp_ns: 0,
+            grey: GreyImage::from_raw(w, h, grey).unwrap(),
+            points,
+            reference_offset_s: 0.0,
+            motion: None,
+        };
+        let id = Isometry3::IDENTITY;
+        let options = |regions| CostOptions { regions, cull_hidden: false, ..CostOptions::default() };
+        let cost =
+            |regions| AlignmentCost::new(std::slice::from_ref(&frame), &id, w, options(regions)).unwrap();
+        let (global, regional) = (cost((1, 1)), cost((2, 1)));
+        let (g0, r0) = (global.terms(&id).nid, regional.terms(&id).nid);
+        assert!(g0 > 0.5, "pooled: {g0}");
+        assert!(r0 < 0.5 * g0, "regional {r0} vs pooled {g0}");
+        // Aligned is the regional cost's minimum over a yaw sweep of +-4 pixels.
+        for k in [-4.0, -2.0, -1.0, 1.0, 2.0, 4.0] {
+            let yawed = perturb(&id, &[0.0, 0.0, k * TAU as f64 / w as f64, 0.0, 0.0, 0.0]);
+            assert!(regional.terms(&yawed).nid > r0 + 0.01, "{k} px: {}", regional.terms(&yawed).nid);
+        }
+        assert!(matches!(
+            AlignmentCost::new(std::slice::from_ref(&frame), &id, w, options((0, 4))),
+            Err(Error::InvalidOption { name: "regions", .. })
+        ));
     }
 
     #[test]

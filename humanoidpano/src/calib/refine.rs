@@ -17,6 +17,9 @@ pub struct RefineOptions {
     pub coarsest_width: u32,
     /// Width of the finest level (capped by the panoramas' own width).
     pub max_width: u32,
+    /// The cost at every level. The default differs from [`CostOptions::default`] in its regions: 8 x 4,
+    /// one joint histogram per 45 x 45 deg of the panorama (with one for the whole image, realistic walks
+    /// whose reflectivity follows the visible grey only loosely ended up to 2 deg off; docs/calibration.md).
     pub cost: CostOptions,
     /// Cost evaluations per level at most.
     pub evaluations_per_level: usize,
@@ -45,7 +48,7 @@ impl Default for RefineOptions {
         Self {
             coarsest_width: 256,
             max_width: 2048,
-            cost: CostOptions::default(),
+            cost: CostOptions { regions: (8, 4), ..CostOptions::default() },
             evaluations_per_level: 500,
             rotation_step_px: 2.0,
             translation_step_m: 0.04,
@@ -293,7 +296,10 @@ pub fn refine(
     let estimated = Estimated { translation: options.translation, time_offset: options.time_offset };
     let assessment = match options.assess {
         Some(a) if !cancelled => {
-            let probe_cost = CostOptions { max_points_per_frame: 2000, ..options.cost };
+            // The basin probes judge far-apart alignments with one joint histogram: a histogram per region
+            // fits its own mapping to any alignment, which narrows the gap between a wrong alignment tens
+            // of degrees off and the right one (a 90 deg start was not told from the truth with 8 x 4).
+            let probe_cost = CostOptions { max_points_per_frame: 2000, regions: (1, 1), ..options.cost };
             let coarse = AlignmentCost::new(frames, &estimate, options.coarsest_width, probe_cost)?;
             Some(assess(&finest, Some(&coarse), &estimate, &timing_at(offset), estimated, &a))
         }
