@@ -866,7 +866,7 @@ fn frame_statistics(
 /// without points.
 pub fn regional_nid(hist: &[f64], bins: usize) -> f64 {
     let cells = bins * bins;
-    if cells == 0 || hist.len() % cells != 0 {
+    if cells == 0 || !hist.len().is_multiple_of(cells) {
         return 1.0;
     }
     let (mut sum, mut total) = (0.0, 0.0);
