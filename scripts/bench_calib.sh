@@ -4,7 +4,8 @@
 #   bash scripts/bench_calib.sh [SEEDS] [FRAME_COUNTS] [EXTRA_SYNTH_FLAGS...]
 #   e.g. bash scripts/bench_calib.sh 10 "5 10 20"           (realistic)
 #        bash scripts/bench_calib.sh 10 "10" --no-realistic   (the ideal world, for comparison)
-# PANO_WIDTH sets the panoramas' width (default 1024).
+# PANO_WIDTH sets the panoramas' width (default 1024); CALIB_FLAGS adds flags to every hpano calib (e.g.
+# CALIB_FLAGS="--regions 1x1").
 # Writes the recordings and JSON under $BENCH_DIR (default target/bench_calib; BENCH_REUSE=1 keeps recordings
 # already there) and prints one line per run
 # and the distribution per frame count. Not part of CI.
@@ -38,7 +39,7 @@ print(*[deg * v / n for v in a], *[cm / 100 * v / m for v in t], r.uniform(5, 50
   [ -n "${BENCH_REUSE:-}" ] && [ -e "$mcap" ] || "$hpano" synth --seed "$seed" --seconds 6 --pano-width "${PANO_WIDTH:-1024}" "${realistic[@]}" --time-offset-ms "$dt" "$@" \
     --miscalibrate "$yaw,$pitch,$roll deg; $x,$y,$z m" --out "$mcap" >/dev/null
   for frames in $counts; do
-    "$hpano" calib "$mcap" --frames "$frames" --json >"$dir/seed$seed.f$frames.json"
+    "$hpano" calib "$mcap" --frames "$frames" ${CALIB_FLAGS:-} --json >"$dir/seed$seed.f$frames.json"
     python3 - "$dir/seed$seed.f$frames.json" "$seed" "$frames" >>"$results" <<'EOF'
 import json, sys
 d = json.load(open(sys.argv[1])); e = d["truth_error"]; u = d.get("uncertainty") or {}

@@ -209,7 +209,7 @@ fn calib_args(file: &Path, out: &Path, write_mcap: Option<PathBuf>) -> crate::ca
         json: true,
         max_width: 128,
         coarsest_width: 256,
-        regions: (8, 4),
+        regions: (16, 8),
         rotation_only: false,
         write_json: Some(out.join("calib.json")),
         write_urdf: Some(out.join("calib.urdf")),

@@ -38,7 +38,7 @@ pub struct CalibArgs {
     pub coarsest_width: u32,
     /// The panorama's regions, COLSxROWS, each with its own joint histogram of the NID (1x1: one for the
     /// whole image). Reflectivity follows the image grey differently per material; regions keep that apart.
-    #[arg(long, default_value = "8x4", value_parser = parse_regions)]
+    #[arg(long, default_value = "16x8", value_parser = parse_regions)]
     pub regions: (u8, u8),
     /// Keep the translation fixed (rotation only).
     #[arg(long)]
@@ -74,7 +74,7 @@ fn parse_regions(text: &str) -> Result<(u8, u8), String> {
             (Some(c), Some(r)) => Ok((c, r)),
             _ => Err(format!("{text:?}: columns and rows must each be 1..=64")),
         },
-        None => Err(format!("{text:?}: expected COLSxROWS, e.g. 8x4")),
+        None => Err(format!("{text:?}: expected COLSxROWS, e.g. 16x8")),
     }
 }
 

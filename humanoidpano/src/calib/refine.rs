@@ -17,8 +17,8 @@ pub struct RefineOptions {
     pub coarsest_width: u32,
     /// Width of the finest level (capped by the panoramas' own width).
     pub max_width: u32,
-    /// The cost at every level. The default differs from [`CostOptions::default`] in its regions: 8 x 4,
-    /// one joint histogram per 45 x 45 deg of the panorama (with one for the whole image, realistic walks
+    /// The cost at every level. The default differs from [`CostOptions::default`] in its regions: 16 x 8,
+    /// one joint histogram per 22.5 x 22.5 deg of the panorama (with one for the whole image, realistic walks
     /// whose reflectivity follows the visible grey only loosely ended up to 2 deg off; docs/calibration.md).
     pub cost: CostOptions,
     /// Cost evaluations per level at most.
@@ -48,7 +48,7 @@ impl Default for RefineOptions {
         Self {
             coarsest_width: 256,
             max_width: 2048,
-            cost: CostOptions { regions: (8, 4), ..CostOptions::default() },
+            cost: CostOptions { regions: (16, 8), ..CostOptions::default() },
             evaluations_per_level: 500,
             rotation_step_px: 2.0,
             translation_step_m: 0.04,
