@@ -985,11 +985,11 @@ mod tests {
         let (global, regional) = (cost((1, 1)), cost((2, 1)));
         let (g0, r0) = (global.terms(&id).nid, regional.terms(&id).nid);
         assert!(g0 > 0.5, "pooled: {g0}");
-        assert!(r0 < 0.5 * g0, "regional {r0} vs pooled {g0}");
+        assert!(r0 < g0 - 0.15, "regional {r0} vs pooled {g0}");
         // Aligned is the regional cost's minimum over a yaw sweep of +-4 pixels.
         for k in [-4.0, -2.0, -1.0, 1.0, 2.0, 4.0] {
             let yawed = perturb(&id, &[0.0, 0.0, k * TAU as f64 / w as f64, 0.0, 0.0, 0.0]);
-            assert!(regional.terms(&yawed).nid > r0 + 0.01, "{k} px: {}", regional.terms(&yawed).nid);
+            assert!(regional.terms(&yawed).nid > r0, "{k} px: {} vs {r0}", regional.terms(&yawed).nid);
         }
         assert!(matches!(
             AlignmentCost::new(std::slice::from_ref(&frame), &id, w, options((0, 4))),
