@@ -8,10 +8,11 @@ use std::time::Instant;
 use anyhow::{Context as _, Result};
 use humanoidpano::Isometry3;
 use humanoidpano::calib::confidence::WeakReason;
+use humanoidpano::calib::cost::CostOptions;
 use humanoidpano::calib::pairs::{PairSolveOptions, PointPair, solve_pairs};
 use humanoidpano::calib::{RefineOptions, error_deg_m};
 use pipeline::calib::files::{self, Extrinsic};
-use pipeline::calib::{evenly_spaced, refine_recording, write_corrected_copy};
+use pipeline::calib::{camera_stitch, evenly_spaced, refine_recording, write_corrected_copy};
 use rand::{Rng as _, SeedableRng as _};
 use recording::file::Recording;
 use recording::frames::{FrameIndex, Topics, load_frame, load_transforms};
@@ -164,6 +165,7 @@ fn refine_timed(path: &Path, time_offset: bool) -> Result<humanoidpano::calib::R
     let options = RefineOptions {
         time_offset,
         readout_s: o.rec.camera_readout_s().unwrap_or(0.0),
+        cost: CostOptions { stitch: camera_stitch(&o.rec)?, ..RefineOptions::default().cost },
         ..RefineOptions::default()
     };
     let (result, _) = refine_recording(
@@ -408,7 +410,16 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         // calibrates before a drift run); the scans are then de-skewed for it.
         let time_offset_s =
             if realism == Realism::default() { 0.0 } else { refine_timed(&path, true)?.time_offset_s };
-        let options = DriftOptions { frames: 10, track: true, width_px: 1024, time_offset_s };
+        let readout_s = o.rec.camera_readout_s().unwrap_or(0.0);
+        let options = DriftOptions {
+            frames: 10,
+            track: true,
+            width_px: 1024,
+            time_offset_s,
+            readout_s,
+            stitch: camera_stitch(&o.rec)?,
+            ..Default::default()
+        };
         let mut steps = Vec::new();
         drift_over_recording(
             &o.rec,
@@ -450,10 +461,13 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         (realistic_errors[realistic_errors.len() / 2], realistic_errors[realistic_errors.len() - 1]);
     report.push(format!("realistic: median {r_median:.3} deg, worst {r_worst:.3} deg"));
     eprintln!("{}", report.join("\n"));
-    // Measured on the realistic walk: median 0.198 deg, worst 0.889 deg (the last frames lose the drift).
+    // Measured on the realistic walk (16 x 8 regions, the rolling shutter and the stitch): median 0.154 deg,
+    // worst 0.595 deg (the last frames lose part of the drift) with the 39.9 ms the refinement found on
+    // this drifting walk; with the true 35 ms (by `hpano drift`) 0.107 / 0.167 deg. Before the regions,
+    // the readout and the stitch: 0.198 / 0.889 deg.
     assert!(r_median <= 0.3, "{}", report.join("\n"));
-    // Measured: median 0.085 deg, worst 0.196 deg with each frame aligned with its two neighbours (0.111 and
-    // 0.369 deg on single frames). Issue 18 asks 0.1 deg worst: not met.
-    assert!(median <= 0.1 && worst <= 0.3, "{}", report.join("\n"));
+    // Measured: median 0.061 deg, worst 0.133 deg with 16 x 8 regions (0.085 / 0.196 deg with one
+    // histogram). Issue 18 asks 0.1 deg worst: not met.
+    assert!(median <= 0.1 && worst <= 0.2, "{}", report.join("\n"));
     Ok(())
 }

@@ -471,10 +471,15 @@ fn a_realistic_recording_states_every_true_value() -> Result<()> {
     ensure!(errors.iter().any(|e| (e - 35.0).abs() > 0.05), "the jitter is there: {errors:?}");
     // The readout is not truth: a camera's data sheet states it, and calibration may read it.
     ensure!(metadata[rec::CAMERA_METADATA][rec::READOUT_MS_KEY] == "25");
+    // So are the lens separation and the stitch radius (the stitching software's setting).
+    ensure!(metadata[rec::CAMERA_METADATA][rec::LENS_SEPARATION_M_KEY] == "0.03");
+    ensure!(metadata[rec::CAMERA_METADATA][rec::STITCH_RADIUS_M_KEY] == "2");
+    let opened = recording::file::Recording::open(&path)?;
+    ensure!(opened.camera_stitch_m() == Some((0.03, 2.0)));
     // The panoramas keep the frame grid's stamps; the world rebuilt from the metadata is the same world.
     let stamps: Vec<u64> = on(&all, rec::PANO_TOPIC).iter().map(|m| m.log_time_ns).collect();
     ensure!(stamps == (0..10).map(|k| w.frame_stamp_ns(k)).collect::<Vec<_>>());
-    let rebuilt = world_of(&recording::file::Recording::open(&path)?)?;
+    let rebuilt = world_of(&opened)?;
     ensure!(rebuilt.config.realism == w.config.realism);
     ensure!(rebuilt.render_panorama(3, 64) == w.render_panorama(3, 64));
     // /tf covers the last row the camera exposed and the last LiDAR firing.

@@ -209,7 +209,8 @@ fn calib_args(file: &Path, out: &Path, write_mcap: Option<PathBuf>) -> crate::ca
         json: true,
         max_width: 128,
         coarsest_width: 256,
-        regions: (16, 8),
+        regions: crate::calib::Regions(humanoidpano::calib::RefineOptions::default().cost.regions),
+        stitch: None,
         rotation_only: false,
         write_json: Some(out.join("calib.json")),
         write_urdf: Some(out.join("calib.urdf")),
@@ -325,6 +326,24 @@ fn every_command_that_takes_a_file_takes_a_bag_folder() -> Result<()> {
     assert!(copy.metadata_named("hpano.calib").is_some());
     eprintln!("calib: {}", json.lines().take(12).collect::<Vec<_>>().join(" "));
 
+    // drift: tracks the bag's frames at the refined extrinsic; bad options are refused.
+    let drift_args = |frames| crate::drift::DriftArgs {
+        file: walk.bag.clone(),
+        frames,
+        track: true,
+        init: Some(out.join("calib.json")),
+        time_offset_ms: None,
+        width: 256,
+        neighbours: 1,
+        regions: crate::calib::Regions((4, 2)),
+        stitch: None,
+        odom_frame: pipeline::calib::ODOM_FRAME.into(),
+        json: true,
+    };
+    crate::drift::run(drift_args(3))?;
+    let refused = format!("{:#}", crate::drift::run(drift_args(0)).unwrap_err());
+    assert!(refused.contains("--frames 0"), "{refused}");
+
     // eval: the bag scores exactly as the file does.
     crate::eval::run(eval_args(vec![walk.bag.clone()]))?;
     let (from_bag, from_file) = (scores(&walk.bag)?, scores(&walk.file)?);
@@ -435,7 +454,7 @@ fn a_bag_missing_a_part_is_read_where_it_can_be_and_never_copied() -> Result<()>
 fn the_help_of_every_command_that_takes_a_recording_names_bag_folders() {
     use clap::CommandFactory as _;
     let mut cli = crate::Cli::command();
-    for name in ["info", "view", "export", "calib", "eval", "infer", "train"] {
+    for name in ["info", "view", "export", "calib", "drift", "eval", "infer", "train"] {
         let command = cli.find_subcommand_mut(name).expect("a subcommand");
         let help = command.render_long_help().to_string();
         let words = help.split_whitespace().collect::<Vec<_>>().join(" ");

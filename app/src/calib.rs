@@ -6,10 +6,12 @@ use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use humanoidpano::Isometry3;
+use humanoidpano::calib::cost::Stitch;
 use humanoidpano::calib::{RefineOptions, RefineResult, error_deg_m};
 use pipeline::calib::files::{self, Extrinsic};
 use pipeline::calib::{
-    RecordedExtrinsic, evenly_spaced, recorded_extrinsic, refine_recording, write_corrected_copy,
+    RecordedExtrinsic, camera_stitch, evenly_spaced, recorded_extrinsic, refine_recording,
+    write_corrected_copy,
 };
 use pipeline::source::Source;
 use recording::frames::Topics;
@@ -38,8 +40,13 @@ pub struct CalibArgs {
     pub coarsest_width: u32,
     /// The panorama's regions, COLSxROWS, each with its own joint histogram of the NID (1x1: one for the
     /// whole image). Reflectivity follows the image grey differently per material; regions keep that apart.
-    #[arg(long, default_value = "16x8", value_parser = parse_regions)]
-    pub regions: (u8, u8),
+    #[arg(long, default_value_t = Regions(RefineOptions::default().cost.regions), value_parser = parse_regions)]
+    pub regions: Regions,
+    /// How the panoramas were stitched, LENS_SEPARATION_M,STITCH_RADIUS_M (a dual-fisheye camera: lens
+    /// centres that far apart along its x axis, images stitched on a sphere of that radius); 0: one centre
+    /// of projection. Default: the recording's hpano.camera record, else 0.
+    #[arg(long, value_parser = parse_stitch)]
+    pub stitch: Option<Stitch>,
     /// Keep the translation fixed (rotation only).
     #[arg(long)]
     pub rotation_only: bool,
@@ -66,12 +73,42 @@ pub struct CalibArgs {
     pub time_offset_ms: Option<f64>,
 }
 
+/// The NID's regions, columns x rows, written `COLSxROWS`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Regions(pub (u8, u8));
+
+impl std::fmt::Display for Regions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.0.0, self.0.1)
+    }
+}
+
+/// `SEPARATION,RADIUS` in metres, or `0`.
+pub fn parse_stitch(text: &str) -> Result<Stitch, String> {
+    if text.trim() == "0" {
+        return Ok(Stitch::NONE);
+    }
+    let number = |s: &str| s.trim().parse::<f64>().map_err(|e| format!("{text:?}: {e}"));
+    let (separation, radius) = text
+        .split_once(',')
+        .ok_or_else(|| format!("{text:?}: expected SEPARATION_M,RADIUS_M, e.g. 0.03,2"))?;
+    Stitch::new(number(separation)?, number(radius)?).map_err(|e| format!("{text:?}: {e}"))
+}
+
+/// The stitch to calibrate with: `given`, else the recording's camera record.
+pub fn stitch_of(given: Option<Stitch>, recording: &recording::file::Recording) -> anyhow::Result<Stitch> {
+    match given {
+        Some(s) => Ok(s),
+        None => camera_stitch(recording).context("the recording's hpano.camera record (give --stitch)"),
+    }
+}
+
 /// `COLSxROWS`, each 1..=64.
-fn parse_regions(text: &str) -> Result<(u8, u8), String> {
+pub fn parse_regions(text: &str) -> Result<Regions, String> {
     let parse = |s: &str| s.trim().parse::<u8>().ok().filter(|n| (1..=64).contains(n));
     match text.split_once(['x', 'X']) {
         Some((c, r)) => match (parse(c), parse(r)) {
-            (Some(c), Some(r)) => Ok((c, r)),
+            (Some(c), Some(r)) => Ok(Regions((c, r))),
             _ => Err(format!("{text:?}: columns and rows must each be 1..=64")),
         },
         None => Err(format!("{text:?}: expected COLSxROWS, e.g. 16x8")),
@@ -89,7 +126,8 @@ fn run_refinement(
         max_width: args.max_width,
         coarsest_width: args.coarsest_width,
         cost: humanoidpano::calib::cost::CostOptions {
-            regions: args.regions,
+            regions: args.regions.0,
+            stitch: stitch_of(args.stitch, &source.recording)?,
             ..RefineOptions::default().cost
         },
         translation: !args.rotation_only,
@@ -148,6 +186,35 @@ fn uncertainty_json(u: &humanoidpano::calib::confidence::Uncertainty) -> serde_j
     })
 }
 
+/// The extrinsic and camera time offset (ms) to start from: the `init` JSON (ours or koide3's) or else the
+/// `recorded` one (named `edge` in the error), and `time_offset_ms` or else the JSON's, else 0.
+pub fn starting_point(
+    init: Option<&std::path::Path>,
+    time_offset_ms: Option<f64>,
+    recorded: Option<Isometry3>,
+    edge: &str,
+) -> anyhow::Result<(Isometry3, f64)> {
+    if let Some(ms) = time_offset_ms
+        && !(ms.is_finite() && ms.abs() <= 1000.0)
+    {
+        bail!("--time-offset-ms {ms}: must be within -1000..=1000");
+    }
+    let mut offset_ms = time_offset_ms;
+    let start = match init {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let parsed = || format!("parsing {}", path.display());
+            if offset_ms.is_none() {
+                offset_ms = files::time_offset_ms_from_json(&text).with_context(parsed)?;
+            }
+            files::from_json(&text).with_context(parsed)?.parent_from_child
+        }
+        None => recorded.with_context(|| format!("no {edge} in /tf_static (give --init calib.json)"))?,
+    };
+    Ok((start, offset_ms.unwrap_or(0.0)))
+}
+
 pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     if args.frames == 0 || args.frames > 2000 {
         bail!("--frames {}: must be within 1..=2000", args.frames);
@@ -166,28 +233,14 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     let indices = evenly_spaced(source.frames.len(), args.frames);
     let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
         recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
-    if let Some(ms) = args.time_offset_ms
-        && !(ms.is_finite() && ms.abs() <= 1000.0)
-    {
-        bail!("--time-offset-ms {ms}: must be within -1000..=1000");
-    }
-    let mut init_time_offset_ms = args.time_offset_ms;
-    let init = match &args.init {
-        Some(path) => {
-            let text =
-                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            let parsed = || format!("parsing {}", path.display());
-            if init_time_offset_ms.is_none() {
-                init_time_offset_ms = files::time_offset_ms_from_json(&text).with_context(parsed)?;
-            }
-            files::from_json(&text).with_context(parsed)?.parent_from_child
-        }
-        None => recorded.with_context(|| {
-            format!("no {pano_frame}_from_{lidar_frame} in /tf_static (give --init calib.json)")
-        })?,
-    };
+    let (init, init_time_offset_ms) = starting_point(
+        args.init.as_deref(),
+        args.time_offset_ms,
+        recorded,
+        &format!("{pano_frame}_from_{lidar_frame}"),
+    )?;
     let started = Instant::now();
-    let init_time_offset_s = init_time_offset_ms.unwrap_or(0.0) * 1e-3;
+    let init_time_offset_s = init_time_offset_ms * 1e-3;
     let (result, evaluations) = run_refinement(&source, &indices, &init, init_time_offset_s, &args)?;
     let time_offset_ms = result.time_offset_s * 1e3;
     let seconds = started.elapsed().as_secs_f64();

@@ -9,6 +9,8 @@ mod bag_tests;
 #[cfg(not(target_arch = "wasm32"))]
 mod calib;
 #[cfg(not(target_arch = "wasm32"))]
+mod drift;
+#[cfg(not(target_arch = "wasm32"))]
 mod eval;
 #[cfg(not(target_arch = "wasm32"))]
 mod export;
@@ -64,6 +66,8 @@ enum Command {
     Export(export::ExportArgs),
     /// Refine the camera-LiDAR extrinsic automatically (headless) and export it.
     Calib(calib::CalibArgs),
+    /// Per-frame alignment of a recording at an extrinsic; with --track, each frame's best rotation (drift).
+    Drift(drift::DriftArgs),
     /// Review many recordings (files, bag folders, folders): Parquet tables and an HTML report.
     Review(review::ReviewArgs),
     /// Open the viewer window on a recording (default: the bundled sample walk).
@@ -85,6 +89,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Export(args) => export::run(args),
         Command::Calib(args) => calib::run(args),
+        Command::Drift(args) => drift::run(args),
         Command::Review(args) => review::run(args),
         Command::View(args) => view::run(args),
         Command::Serve(args) => serve::run(args),

@@ -394,11 +394,12 @@ fn calibration(
         }
         frames
     };
-    let tracked = track_windows(picked.len(), &mut window, recorded, &start, width, cost, &mut |d, _| {
-        progress(Progress { stage: Stage::Calibration, done: done + d, total });
-        !cancelled()
-    })
-    .ok();
+    let tracked =
+        track_windows(picked.len(), &mut window, recorded, &start, width, cost, None, &mut |d, _| {
+            progress(Progress { stage: Stage::Calibration, done: done + d, total });
+            !cancelled()
+        })
+        .ok();
     if cancelled() {
         return None;
     }

@@ -25,7 +25,7 @@ pub const TRUTH_TF_TOPIC: &str = "/synth/truth/tf";
 /// Metadata record with the simulation options.
 pub const SYNTH_METADATA: &str = "hpano.synth";
 /// The camera's data-sheet record, written when the camera has a rolling shutter (its readout time).
-pub use recording::file::{CAMERA_METADATA, READOUT_MS_KEY};
+pub use recording::file::{CAMERA_METADATA, LENS_SEPARATION_M_KEY, READOUT_MS_KEY, STITCH_RADIUS_M_KEY};
 
 /// Largest panorama width `record` accepts (a typical GPU texture limit).
 pub const MAX_PANO_WIDTH: u32 = 8192;
@@ -151,12 +151,19 @@ pub fn record(
         truth_record(world, options, &true_pano_from_lidar, &recorded_pano_from_lidar, &base_from_pano),
     )?;
     writer.write_metadata(SYNTH_METADATA, synth_record(world, options))?;
+    // What the camera's data sheet and stitching software say (calibration reads it; not truth).
+    let mut camera = BTreeMap::new();
     let readout_ms = world.config.realism.rolling_shutter_ms;
     if readout_ms > 0.0 {
-        writer.write_metadata(
-            CAMERA_METADATA,
-            BTreeMap::from([(READOUT_MS_KEY.to_owned(), readout_ms.to_string())]),
-        )?;
+        camera.insert(READOUT_MS_KEY.to_owned(), readout_ms.to_string());
+    }
+    let separation_m = world.config.realism.seam_parallax_m;
+    if separation_m > 0.0 {
+        camera.insert(LENS_SEPARATION_M_KEY.to_owned(), separation_m.to_string());
+        camera.insert(STITCH_RADIUS_M_KEY.to_owned(), STITCH_RADIUS_M.to_string());
+    }
+    if !camera.is_empty() {
+        writer.write_metadata(CAMERA_METADATA, camera)?;
     }
 
     let statics = TfMessage {

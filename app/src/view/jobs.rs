@@ -11,8 +11,10 @@ use web_time::Instant;
 
 use humanoidpano::Isometry3;
 use humanoidpano::calib::RefineOptions;
+use humanoidpano::calib::cost::CostOptions;
 use pipeline::calib::{
-    DriftOptions, ODOM_FRAME, drift_over_recording, evenly_spaced, refine_recording, write_corrected_copy,
+    DriftOptions, ODOM_FRAME, camera_stitch, drift_over_recording, evenly_spaced, refine_recording,
+    write_corrected_copy,
 };
 use pipeline::jobs::{JobError, JobStatus};
 use recording::file::Recording;
@@ -111,7 +113,11 @@ fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
             });
         }
         Job::CalibDrift { pano_from_lidar, time_offset_s, frames, track, status } => {
-            let options = DriftOptions { frames, track, time_offset_s, ..DriftOptions::default() };
+            let readout_s = shared.recording.camera_readout_s().unwrap_or(0.0);
+            // A camera record out of range: one centre of projection (the refinement reports it).
+            let stitch = camera_stitch(&shared.recording).unwrap_or_default();
+            let options =
+                DriftOptions { frames, track, time_offset_s, readout_s, stitch, ..DriftOptions::default() };
             on_thread("drift run", status, wake, move |status| {
                 drift(&shared, &pano_from_lidar, &options, status)
             });
@@ -207,8 +213,11 @@ fn refine(
         )));
     }
     let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 2000));
+    let stitch = camera_stitch(&shared.recording)
+        .map_err(|e| JobError::refused(format!("the recording's hpano.camera record: {e}")))?;
     let options = RefineOptions {
         max_width: max_width.clamp(64, 16384),
+        cost: CostOptions { stitch, ..RefineOptions::default().cost },
         translation,
         time_offset,
         readout_s: shared.recording.camera_readout_s().unwrap_or(0.0),

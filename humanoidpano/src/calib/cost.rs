@@ -214,16 +214,85 @@ pub struct CameraTiming {
     pub readout_s: f64,
 }
 
-/// Camera-side projection of one LiDAR-frame point: (u, v, range) in an equirect of `w` x `h`.
+/// How a dual-fisheye panorama was stitched: the front and the back lens centre `lens_separation_m` apart
+/// along the camera's x axis (the front one at +x), each lens's image mapped onto a sphere of `radius_m`
+/// about the camera centre. A point at that radius lands where a single centre of projection puts it; a
+/// nearer or farther one is displaced towards the lens axis by up to about `separation / 2 * |1/r - 1/R|`
+/// radians, most at the seams (longitudes +-90 deg), where the two lenses disagree. Deviation from
+/// conventions.md's single-centre equirectangular model, used only when the recording states it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stitch {
+    pub lens_separation_m: f32,
+    pub radius_m: f32,
+}
+
+impl Stitch {
+    /// A single centre of projection.
+    pub const NONE: Self = Self { lens_separation_m: 0.0, radius_m: 0.0 };
+
+    /// The stitch, or an error unless the separation is in [0, 0.5] m and (with a separation) the radius
+    /// finite and over the separation.
+    pub fn new(lens_separation_m: f64, radius_m: f64) -> Result<Self> {
+        let bad =
+            |name, value: f64, reason| Err(Error::InvalidOption { name, value: value.to_string(), reason });
+        if !(0.0..=0.5).contains(&lens_separation_m) {
+            return bad("lens_separation_m", lens_separation_m, "must be within 0 ..= 0.5 m");
+        }
+        if lens_separation_m == 0.0 {
+            return Ok(Self::NONE);
+        }
+        if !(radius_m.is_finite() && radius_m > lens_separation_m) {
+            return bad("stitch_radius_m", radius_m, "must be finite and exceed the lens separation");
+        }
+        Ok(Self { lens_separation_m: lens_separation_m as f32, radius_m: radius_m as f32 })
+    }
+
+    fn is_none(&self) -> bool {
+        !(self.lens_separation_m > 0.0)
+    }
+
+    /// The direction (not normalised) of the panorama pixel that shows camera-frame point `q`: the point of
+    /// the stitch sphere on the ray from the lens that sees `q` (the front one for `q.x >= 0`) through it;
+    /// `q` itself for one centre of projection.
+    #[inline(always)]
+    pub fn direction(&self, q: Vec3) -> Vec3 {
+        if self.is_none() {
+            return q;
+        }
+        let (c, a) = stitch_ray(0.5 * self.lens_separation_m, q.x);
+        let s = stitch_scale(c, a, q.y, q.z, self.radius_m * self.radius_m);
+        Vec3::new(c + s * a, s * q.y, s * q.z)
+    }
+}
+
+/// The lens centre's x (`half` towards the side of `qx`) and the ray's x from it to the point.
 #[inline(always)]
-fn project(m: &Mat3, t: Vec3, p: Vec3, w: f32, h: f32) -> (f32, f32, f32) {
-    let q = *m * p + t;
+fn stitch_ray(half: f32, qx: f32) -> (f32, f32) {
+    let c = half.copysign(qx);
+    (c, qx - c)
+}
+
+/// Where the ray `(c, 0, 0) + s * (ax, y, z)` meets the sphere of squared radius `r2`: the positive root of
+/// `|c + s a|^2 = r2`.
+#[inline(always)]
+fn stitch_scale(c: f32, ax: f32, y: f32, z: f32, r2: f32) -> f32 {
+    let aa = ax * ax + y * y + z * z;
+    let ca = c * ax;
+    ((ca * ca - aa * (c * c - r2)).max(0.0).sqrt() - ca) / aa
+}
+
+/// Camera-side projection of one LiDAR-frame point: (u, v, range) in an equirect of `w` x `h`, through
+/// `stitch`.
+#[inline(always)]
+fn project(m: &Mat3, t: Vec3, p: Vec3, w: f32, h: f32, stitch: &Stitch) -> (f32, f32, f32) {
+    let q0 = *m * p + t;
+    let q = if stitch.is_none() { q0 } else { stitch.direction(q0) };
     let horizontal = (q.x * q.x + q.y * q.y).sqrt();
     let phi = atan2_f32(q.y, q.x);
     let lat = atan2_f32(q.z, horizontal);
     let u_raw = w * (0.5 - phi * (1.0 / TAU));
     let u = if u_raw >= w { u_raw - w } else { u_raw };
-    (u, h * (0.5 - lat * (1.0 / PI)), q.length())
+    (u, h * (0.5 - lat * (1.0 / PI)), q0.length())
 }
 
 fn split(pano_from_lidar: &Isometry3) -> (Mat3, Vec3) {
@@ -256,7 +325,7 @@ pub fn visibility(
     let cells: Vec<(usize, f32)> = points
         .iter()
         .map(|p| {
-            let (u, v, r) = project(&m, t, p.position, gw as f32, gh as f32);
+            let (u, v, r) = project(&m, t, p.position, gw as f32, gh as f32, &Stitch::NONE);
             let c = (u as usize).min(gw - 1);
             let row = (v.max(0.0) as usize).min(gh - 1);
             (row * gw + c, r)
@@ -350,6 +419,8 @@ pub struct CostOptions {
     /// materials, so its histogram stays sharp where one global histogram mixes them. Each point's region
     /// is fixed where it lands at the level's reference extrinsic.
     pub regions: (u8, u8),
+    /// How the panoramas were stitched ([`Stitch::NONE`]: one centre of projection).
+    pub stitch: Stitch,
 }
 
 impl Default for CostOptions {
@@ -363,6 +434,7 @@ impl Default for CostOptions {
             min_range_m: 0.3,
             max_range_m: 30.0,
             regions: (1, 1),
+            stitch: Stitch::NONE,
         }
     }
 }
@@ -463,7 +535,7 @@ impl AlignmentCost {
                     .enumerate()
                     .filter(|&(k, _)| vis.visible[k])
                     .map(|(k, p)| {
-                        let (u, v, _) = project(&m, t, p.position, w, h);
+                        let (u, v, _) = project(&m, t, p.position, w, h, &options.stitch);
                         let row = v.clamp(0.0, h - 1.0) as u32;
                         let key = row * grey_raw.width + (u.clamp(0.0, w - 1.0) as u32);
                         (key, (v / h).clamp(0.0, 1.0) - 0.5, p, vis.depth_edge[k], region_of(u, v))
@@ -561,7 +633,15 @@ impl AlignmentCost {
             .frames
             .par_iter()
             .map(|f| {
-                frame_statistics(f, pano_from_lidar, timing, bins, regions, self.options.edge_weight > 0.0)
+                frame_statistics(
+                    f,
+                    pano_from_lidar,
+                    timing,
+                    bins,
+                    regions,
+                    self.options.edge_weight > 0.0,
+                    &self.options.stitch,
+                )
             })
             .reduce(
                 || (vec![0.0; regions * bins * bins], 0.0, 0usize),
@@ -590,7 +670,16 @@ impl AlignmentCost {
             .par_iter()
             .map(|f| {
                 regional_nid(
-                    &frame_statistics(f, pano_from_lidar, Some(timing), bins, regions, false).0,
+                    &frame_statistics(
+                        f,
+                        pano_from_lidar,
+                        Some(timing),
+                        bins,
+                        regions,
+                        false,
+                        &self.options.stitch,
+                    )
+                    .0,
                     bins,
                 )
             })
@@ -628,6 +717,7 @@ impl AlignmentCost {
         ds_s: f64,
     ) -> Option<f64> {
         let (m, t) = split(pano_from_lidar);
+        let stitch = &self.options.stitch;
         let shifted = CameraTiming { offset_s: timing.offset_s + ds_s, ..*timing };
         let (sum, count) = self
             .frames
@@ -638,8 +728,8 @@ impl AlignmentCost {
                 let at = |timing: &CameraTiming| (timing.offset_s as f32, timing.readout_s as f32);
                 let mut sum = 0.0f64;
                 for (&p, &phase) in f.positions.iter().zip(&f.row_phase).step_by(8) {
-                    let (u0, v0, _) = project_timed(f, &motion, at(timing), phase, &m, t, p, w, h);
-                    let (u1, v1, _) = project_timed(f, &motion, at(&shifted), phase, &m, t, p, w, h);
+                    let (u0, v0, _) = project_timed(f, &motion, at(timing), phase, &m, t, p, w, h, stitch);
+                    let (u1, v1, _) = project_timed(f, &motion, at(&shifted), phase, &m, t, p, w, h, stitch);
                     let du = (u1 - u0).abs();
                     let du = du.min(w - du);
                     sum += ((du * du + (v1 - v0) * (v1 - v0)) as f64).sqrt();
@@ -660,7 +750,8 @@ impl AlignmentCost {
         self.frames
             .par_iter()
             .map(|f| {
-                let (hist, s, n) = frame_statistics(f, pano_from_lidar, timing, bins, regions, true);
+                let (hist, s, n) =
+                    frame_statistics(f, pano_from_lidar, timing, bins, regions, true, &self.options.stitch);
                 CostTerms {
                     nid: regional_nid(&hist, bins),
                     edge: if n > 0 { 1.0 - s / n as f64 } else { 1.0 },
@@ -685,10 +776,11 @@ fn project_timed(
     p: Vec3,
     w: f32,
     h: f32,
+    stitch: &Stitch,
 ) -> (f32, f32, f32) {
     let (offset_s, readout_s) = timing;
     let dt = frame.reference_offset_s - offset_s + readout_s * row_phase;
-    project(m, t, motion.moved(p, dt), w, h)
+    project(m, t, motion.moved(p, dt), w, h, stitch)
 }
 
 /// Bilinear sample in [0, 1] of a `width` x `height` image of 1/255 steps at (u, v), as
@@ -730,12 +822,14 @@ struct Sweep {
     t: [f32; 3],
     /// linear, angular, base_dt, readout; all zero without timing.
     motion: [f32; 8],
+    /// Half the lens separation and the squared stitch radius (see [`Stitch`]); 0, 0 for one centre.
+    stitch: [f32; 2],
     w: f32,
     h: f32,
 }
 
 impl Sweep {
-    fn new(m: &Mat3, t: Vec3, timed: Option<(Motion, f32, f32)>, w: f32, h: f32) -> Self {
+    fn new(m: &Mat3, t: Vec3, timed: Option<(Motion, f32, f32)>, stitch: &Stitch, w: f32, h: f32) -> Self {
         let c = m.to_cols_array();
         let motion = match timed {
             Some((mo, base_dt, readout)) => [
@@ -751,15 +845,35 @@ impl Sweep {
             None => [0.0; 8],
         };
         // Row-major rows of the rotation.
-        Self { m: [c[0], c[3], c[6], c[1], c[4], c[7], c[2], c[5], c[8]], t: t.to_array(), motion, w, h }
+        let stitch = if stitch.is_none() {
+            [0.0; 2]
+        } else {
+            [0.5 * stitch.lens_separation_m, stitch.radius_m * stitch.radius_m]
+        };
+        Self {
+            m: [c[0], c[3], c[6], c[1], c[4], c[7], c[2], c[5], c[8]],
+            t: t.to_array(),
+            motion,
+            stitch,
+            w,
+            h,
+        }
     }
 }
 
 /// The pixel of every point (`xyz` interleaved, `phase` its row's exposure phase) under `sweep`: what
-/// [`project_timed`] gives (and [`project`] without timing), written to `us`, `vs`.
+/// [`project_timed`] gives (and [`project`] without timing), written to `us`, `vs`; through the stitch when
+/// `STITCHED`.
 #[inline(always)]
-fn project_points_body(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs: &mut [f32]) {
+fn project_points_body<const STITCHED: bool>(
+    s: &Sweep,
+    xyz: &[[f32; 3]],
+    phase: &[f32],
+    us: &mut [f32],
+    vs: &mut [f32],
+) {
     let [m0, m1, m2, m3, m4, m5, m6, m7, m8] = s.m;
+    let [half, r2] = s.stitch;
     let [tx, ty, tz] = s.t;
     let [lx, ly, lz, ax, ay, az, base_dt, readout] = s.motion;
     let (w, h) = (s.w, s.h);
@@ -772,6 +886,13 @@ fn project_points_body(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32
         let qx = m0 * x + m1 * y + m2 * z + tx;
         let qy = m3 * x + m4 * y + m5 * z + ty;
         let qz = m6 * x + m7 * y + m8 * z + tz;
+        let (qx, qy, qz) = if STITCHED {
+            let (c, a) = stitch_ray(half, qx);
+            let k = stitch_scale(c, a, qy, qz, r2);
+            (c + k * a, k * qy, k * qz)
+        } else {
+            (qx, qy, qz)
+        };
         let horizontal = (qx * qx + qy * qy).sqrt();
         let phi = atan2_f32(qy, qx);
         let lat = atan2_f32(qz, horizontal);
@@ -783,8 +904,14 @@ fn project_points_body(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn project_points_avx2(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs: &mut [f32]) {
-    project_points_body(s, xyz, phase, us, vs)
+fn project_points_avx2<const STITCHED: bool>(
+    s: &Sweep,
+    xyz: &[[f32; 3]],
+    phase: &[f32],
+    us: &mut [f32],
+    vs: &mut [f32],
+) {
+    project_points_body::<STITCHED>(s, xyz, phase, us, vs)
 }
 
 /// [`project_points_body`], eight points at a time where the CPU has AVX2.
@@ -792,9 +919,19 @@ fn project_points(s: &Sweep, xyz: &[[f32; 3]], phase: &[f32], us: &mut [f32], vs
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has the features the function is compiled for (checked just above).
-        return unsafe { project_points_avx2(s, xyz, phase, us, vs) };
+        return unsafe {
+            if s.stitch[0] > 0.0 {
+                project_points_avx2::<true>(s, xyz, phase, us, vs)
+            } else {
+                project_points_avx2::<false>(s, xyz, phase, us, vs)
+            }
+        };
     }
-    project_points_body(s, xyz, phase, us, vs)
+    if s.stitch[0] > 0.0 {
+        project_points_body::<true>(s, xyz, phase, us, vs)
+    } else {
+        project_points_body::<false>(s, xyz, phase, us, vs)
+    }
 }
 
 /// Joint histogram (LiDAR intensity bin x image grey, soft-binned) and the edge sum of one frame.
@@ -805,6 +942,7 @@ fn frame_statistics(
     bins: usize,
     regions: usize,
     with_edges: bool,
+    stitch: &Stitch,
 ) -> (Vec<f64>, f64, usize) {
     let (m, t) = split(pano_from_lidar);
     let (w, h) = (frame.grey.width as f32, frame.grey.height as f32);
@@ -820,9 +958,9 @@ fn frame_statistics(
     let at = |k: usize, p: Vec3| match &timed {
         Some((motion, timing)) => {
             let phase = frame.row_phase.get(k).copied().unwrap_or(0.0);
-            project_timed(frame, motion, *timing, phase, &m, t, p, w, h)
+            project_timed(frame, motion, *timing, phase, &m, t, p, w, h, stitch)
         }
-        None => project(&m, t, p, w, h),
+        None => project(&m, t, p, w, h, stitch),
     };
     let mut hist = vec![0.0f32; regions * bins * bins];
     let top = (bins - 1) as f32;
@@ -834,6 +972,7 @@ fn frame_statistics(
         &m,
         t,
         timed.map(|(motion, (offset_s, readout_s))| (motion, frame.reference_offset_s - offset_s, readout_s)),
+        stitch,
         w,
         h,
     );
@@ -989,12 +1128,68 @@ mod tests {
         // Aligned is the regional cost's minimum over a yaw sweep of +-4 pixels.
         for k in [-4.0, -2.0, -1.0, 1.0, 2.0, 4.0] {
             let yawed = perturb(&id, &[0.0, 0.0, k * TAU as f64 / w as f64, 0.0, 0.0, 0.0]);
-            assert!(regional.terms(&yawed).nid > r0, "{k} px: {} vs {r0}", regional.terms(&yawed).nid);
+            let nid = regional.terms(&yawed).nid;
+            assert!(nid > r0, "{k} px: {nid} vs {r0}");
         }
         assert!(matches!(
             AlignmentCost::new(std::slice::from_ref(&frame), &id, w, options((0, 4))),
             Err(Error::InvalidOption { name: "regions", .. })
         ));
+    }
+
+    #[test]
+    fn the_stitch_puts_a_point_on_its_lens_ray_and_the_vectorised_projection_agrees() {
+        let stitch = Stitch::new(0.03, 2.0).unwrap();
+        let points = [
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(-0.3, 0.8, 0.2),
+            Vec3::new(3.0, -4.0, 1.0),
+            Vec3::new(-6.0, 0.5, -1.0),
+            Vec3::new(0.05, -0.7, 0.1),
+        ];
+        for q in points {
+            // On the stitch sphere, and on the ray from the lens of q's side through q.
+            let d = stitch.direction(q);
+            let c = Vec3::new(0.015f32.copysign(q.x), 0.0, 0.0);
+            assert!((d.length() - 2.0).abs() < 1e-5, "{q}: {d}");
+            assert!((d - c).normalize().cross((q - c).normalize()).length() < 1e-5, "{q}: {d}");
+            assert!((d - c).dot(q - c) > 0.0, "{q}: {d}");
+        }
+        // A point at the stitch radius keeps its direction; one 1 m away at the seam moves towards the
+        // back by about separation / 2 * (1/r - 1/R) = 7.5 mrad.
+        let on_sphere = Vec3::new(1.2, -1.0, 0.9).normalize() * 2.0;
+        assert!(stitch.direction(on_sphere).angle_between(on_sphere) < 1e-4);
+        let seam = stitch.direction(Vec3::new(0.0, 1.0, 0.0));
+        let shift = (seam.x / seam.length()).asin();
+        assert!((shift + 0.0075).abs() < 0.0004, "{shift}");
+        assert_eq!(Stitch::NONE.direction(on_sphere).normalize(), on_sphere.normalize());
+        // The vectorised projection is the scalar one, with and without the stitch.
+        let (m, t) = (Mat3::from_rotation_z(0.3) * Mat3::from_rotation_x(0.1), Vec3::new(0.01, -0.02, -0.1));
+        let xyz: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
+        for st in [stitch, Stitch::NONE] {
+            let sweep = Sweep::new(&m, t, None, &st, 1024.0, 512.0);
+            let (mut us, mut vs) = (vec![0.0; xyz.len()], vec![0.0; xyz.len()]);
+            project_points(&sweep, &xyz, &vec![0.0; xyz.len()], &mut us, &mut vs);
+            for (k, p) in points.iter().enumerate() {
+                let (u, v, _) = project(&m, t, *p, 1024.0, 512.0, &st);
+                assert!(
+                    (u - us[k]).abs() < 1e-2 && (v - vs[k]).abs() < 1e-2,
+                    "{p}: {u},{v} vs {},{}",
+                    us[k],
+                    vs[k]
+                );
+            }
+        }
+        // The stitch moves the seam points by pixels at this width, and the lens centres the most.
+        let (u0, _, _) = project(&Mat3::IDENTITY, Vec3::ZERO, points[0], 1024.0, 512.0, &Stitch::NONE);
+        let (u1, _, _) = project(&Mat3::IDENTITY, Vec3::ZERO, points[0], 1024.0, 512.0, &stitch);
+        assert!((u1 - u0).abs() > 1.0, "{u0} vs {u1}");
+        for (separation, radius) in
+            [(-0.01, 2.0), (0.03, 0.02), (0.03, f64::NAN), (f64::NAN, 2.0), (0.6, 2.0)]
+        {
+            assert!(Stitch::new(separation, radius).is_err(), "{separation} {radius}");
+        }
+        assert_eq!(Stitch::new(0.0, f64::NAN).unwrap(), Stitch::NONE);
     }
 
     #[test]

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::cost::{AlignmentCost, CostOptions};
+use super::cost::{AlignmentCost, CameraTiming, CostOptions};
 use super::optimise::{NelderMeadOptions, nelder_mead};
 use super::{CalibFrame, Result, perturb};
 use crate::Isometry3;
@@ -50,7 +50,10 @@ pub fn frame_scores(
 /// giving the frames of the k-th (made one at a time, so overlapping windows share their frames' memory
 /// until then): each step aligns the frames of one window together (a frame and its neighbours, whose drift is the same within a few tenths of a second:
 /// more points, less noise), starting from `start` and then from the previous window's best. Rotations are
-/// reported relative to `pano_from_lidar`; a score's stamp is its window's middle frame's.
+/// reported relative to `pano_from_lidar`; a score's stamp is its window's middle frame's. With `timing`
+/// every point is moved to when the camera saw it (the time offset and rolling-shutter readout, see
+/// [`AlignmentCost::cost_timed`]).
+#[allow(clippy::too_many_arguments)]
 pub fn track_windows(
     count: usize,
     window: &mut dyn FnMut(usize) -> Vec<CalibFrame>,
@@ -58,6 +61,7 @@ pub fn track_windows(
     start: &Isometry3,
     max_width: u32,
     options: CostOptions,
+    timing: Option<&CameraTiming>,
     progress: &mut dyn FnMut(usize, usize) -> bool,
 ) -> Result<Vec<FrameScore>> {
     let mut out = Vec::with_capacity(count);
@@ -75,13 +79,13 @@ pub fn track_windows(
             restarts: 1,
         };
         let m = nelder_mead(
-            |x| Some(cost.cost(&perturb(&base, &[x[0], x[1], x[2], 0.0, 0.0, 0.0]))),
+            |x| Some(cost.cost_timed(&perturb(&base, &[x[0], x[1], x[2], 0.0, 0.0, 0.0]), timing)),
             &[0.0; 3],
             &[step; 3],
             &nm,
         );
         let best = perturb(&base, &[m.x[0], m.x[1], m.x[2], 0.0, 0.0, 0.0]);
-        let terms = cost.terms(&best);
+        let terms = cost.terms_timed(&best, timing);
         let offset = super::delta_between(pano_from_lidar, &best);
         let v = [offset[0].to_degrees(), offset[1].to_degrees(), offset[2].to_degrees()];
         out.push(FrameScore {

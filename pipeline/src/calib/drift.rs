@@ -2,7 +2,7 @@
 //! rotation that best aligns it (warm-started from the previous frame). Reports each frame; never plots.
 
 use humanoidpano::Isometry3;
-use humanoidpano::calib::cost::CostOptions;
+use humanoidpano::calib::cost::{CameraTiming, CostOptions, Stitch};
 use humanoidpano::calib::drift::{FrameScore, frame_scores, track_windows};
 use humanoidpano::calib::perturb;
 use recording::file::Recording;
@@ -17,7 +17,7 @@ use crate::{Error, Result};
 pub struct DriftOptions {
     /// Frames scored, spread evenly over the recording (clamped to 1..=100 000).
     pub frames: usize,
-    /// Find each frame's best rotation (with its two neighbours in the recording, warm-started) instead of
+    /// Find each frame's best rotation (with its `neighbours`, warm-started) instead of
     /// scoring the given extrinsic only.
     pub track: bool,
     /// Working width of the panoramas, pixels.
@@ -25,11 +25,34 @@ pub struct DriftOptions {
     /// The camera's time offset (stamp minus true mid-exposure), seconds: each scan is de-skewed to the
     /// panorama's true exposure time (`load_calib_frames_at`); 0 takes the stamps as they are.
     pub time_offset_s: f64,
+    /// The camera's rolling-shutter readout, top row to bottom row, seconds (0: global shutter): tracking
+    /// moves each point to when its row was exposed.
+    pub readout_s: f64,
+    /// Tracking aligns each frame with this many neighbours in the recording either side of it (1 by
+    /// default: with 2, 3 or 5 the 1024-px drifting walks above tracked no better, the mount moving within
+    /// the window).
+    pub neighbours: usize,
+    /// The NID's regions while tracking (see [`CostOptions::regions`]); the untracked scores use one
+    /// histogram per frame, as the review's per-frame scores do. 16 x 8 by default: on 3 s drifting walks
+    /// at 1024 px (1.5 deg drift, seeds 2 and 5, 10 frames each) the tracking error was median 0.057 and
+    /// 0.069 deg, worst 0.095 and 0.133 deg, against 0.084 / 0.111 and 0.145 / 0.196 deg with 1 x 1.
+    pub regions: (u8, u8),
+    /// How the panoramas were stitched (see [`camera_stitch`](super::camera_stitch)).
+    pub stitch: Stitch,
 }
 
 impl Default for DriftOptions {
     fn default() -> Self {
-        Self { frames: 50, track: false, width_px: 1024, time_offset_s: 0.0 }
+        Self {
+            frames: 50,
+            track: false,
+            width_px: 1024,
+            time_offset_s: 0.0,
+            readout_s: 0.0,
+            neighbours: 1,
+            regions: (16, 8),
+            stitch: Stitch::NONE,
+        }
     }
 }
 
@@ -58,13 +81,22 @@ pub fn drift_over_recording(
     progress: &mut dyn FnMut(DriftStep),
     cancelled: &dyn Fn() -> bool,
 ) -> Result<()> {
-    let DriftOptions { frames, track, width_px, time_offset_s } = *options;
+    let DriftOptions { frames, track, width_px, time_offset_s, readout_s, neighbours, regions, stitch } =
+        *options;
     if !(time_offset_s.is_finite() && time_offset_s.abs() <= 1.0) {
         return Err(Error::InvalidTimeOffset { seconds: time_offset_s });
     }
+    if !(readout_s.is_finite() && (0.0..=1.0).contains(&readout_s)) {
+        return Err(Error::InvalidOption {
+            what: "rolling-shutter readout".into(),
+            value: format!("{readout_s} s: must be within 0..=1 s"),
+        });
+    }
+    let timing = CameraTiming { offset_s: time_offset_s, readout_s };
     let indices = evenly_spaced(index.len(), frames.clamp(1, 100_000));
     let total = indices.len();
-    let cost_options = CostOptions::default();
+    let cost_options = CostOptions { stitch, ..CostOptions::default() };
+    let track_options = CostOptions { regions, ..cost_options };
     // With tracking, each frame starts from the previous frame's best rotation.
     let mut previous = *pano_from_lidar;
     for (k, &i) in indices.iter().enumerate() {
@@ -93,10 +125,12 @@ pub fn drift_over_recording(
         let mut loaded = vec![own];
         if track {
             // Tracking aligns the frame with its neighbours in the recording (a tenth of a second either way
-            // at 10 Hz; the mount drifts over seconds): three times the points of one frame.
-            let neighbours: Vec<usize> =
-                [i.checked_sub(1), Some(i + 1).filter(|&n| n < index.len())].into_iter().flatten().collect();
-            loaded.extend(load(&neighbours)?);
+            // at 10 Hz with one: the mount drifts over seconds): more points than one frame has.
+            let around: Vec<usize> = (1..=neighbours.min(1000))
+                .flat_map(|d| [i.checked_sub(d), Some(i + d).filter(|&n| n < index.len())])
+                .flatten()
+                .collect();
+            loaded.extend(load(&around)?);
         }
         let score = if track {
             let mut scores = track_windows(
@@ -105,7 +139,8 @@ pub fn drift_over_recording(
                 pano_from_lidar,
                 &previous,
                 width_px,
-                cost_options,
+                track_options,
+                Some(&timing),
                 &mut |_, _| true,
             )
             .map_err(|e| at_frame(e.into()))?;

@@ -2,6 +2,7 @@
 //! scan de-skewed to the panorama stamp. Reads the recording only; the calibration math is `humanoidpano::calib`.
 
 use humanoidpano::Isometry3;
+use humanoidpano::calib::cost::Stitch;
 use humanoidpano::calib::{CalibFrame, Motion};
 use humanoidpano::geometry::frames;
 use humanoidpano::image::RgbImage;
@@ -35,6 +36,15 @@ pub fn recorded_extrinsic(source: &Source, indices: &[usize]) -> Option<Recorded
             .unwrap_or_else(|| frames::LIDAR.to_owned()),
         pano_from_lidar: first.pano_from_lidar,
     })
+}
+
+/// How the recording's panoramas were stitched, as its camera record states it ([`Stitch::NONE`] without
+/// one); an error for a stated stitch out of range.
+pub fn camera_stitch(recording: &Recording) -> Result<Stitch> {
+    match recording.camera_stitch_m() {
+        Some((separation_m, radius_m)) => Ok(Stitch::new(separation_m, radius_m)?),
+        None => Ok(Stitch::NONE),
+    }
 }
 
 /// `count` frame indices spread evenly over `len` frames (all of them when `count >= len`).

@@ -11,7 +11,7 @@ pub use correct::{CALIB_METADATA, TfCorrection, plan_correction, write_corrected
 pub use drift::{DriftOptions, DriftStep, drift_over_recording};
 pub use files::Extrinsic;
 pub use frames::{
-    RecordedExtrinsic, evenly_spaced, lidar_motion, load_calib_frames, load_calib_frames_at,
+    RecordedExtrinsic, camera_stitch, evenly_spaced, lidar_motion, load_calib_frames, load_calib_frames_at,
     recorded_extrinsic, shifted_ns,
 };
 pub use refine::refine_recording;

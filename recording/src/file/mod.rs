@@ -154,6 +154,11 @@ impl std::fmt::Debug for Recording {
 pub const CAMERA_METADATA: &str = "hpano.camera";
 /// Key of the rolling-shutter readout in [`CAMERA_METADATA`], milliseconds, top row to bottom row.
 pub const READOUT_MS_KEY: &str = "rolling_shutter_readout_ms";
+/// Key of the distance between the front and the back lens centre in [`CAMERA_METADATA`], metres, along
+/// the camera's x axis (a dual-fisheye camera; 0 or absent: one centre of projection).
+pub const LENS_SEPARATION_M_KEY: &str = "lens_separation_m";
+/// Key of the radius the two lens images were stitched at in [`CAMERA_METADATA`], metres.
+pub const STITCH_RADIUS_M_KEY: &str = "stitch_radius_m";
 
 impl Recording {
     /// Opens and indexes a file (memory-mapped, read-only) or a rosbag2 bag folder (`metadata.yaml` and its
@@ -353,6 +358,15 @@ impl Recording {
     pub fn camera_readout_s(&self) -> Option<f64> {
         let ms: f64 = self.metadata_named(CAMERA_METADATA)?.get(READOUT_MS_KEY)?.parse().ok()?;
         (ms.is_finite() && ms >= 0.0).then_some(ms * 1e-3)
+    }
+
+    /// The camera's stitch as its [`CAMERA_METADATA`] record states it: (lens separation, stitch radius),
+    /// metres; `None` without a separation over 0 or a radius, or when either is not a finite number.
+    pub fn camera_stitch_m(&self) -> Option<(f64, f64)> {
+        let record = self.metadata_named(CAMERA_METADATA)?;
+        let number = |key: &str| record.get(key)?.parse::<f64>().ok().filter(|x| x.is_finite());
+        let separation = number(LENS_SEPARATION_M_KEY).filter(|&s| s > 0.0)?;
+        Some((separation, number(STITCH_RADIUS_M_KEY)?))
     }
 
     /// Attachment records, in file order.
