@@ -186,19 +186,38 @@ fn uncertainty_json(u: &humanoidpano::calib::confidence::Uncertainty) -> serde_j
     })
 }
 
-/// The extrinsic and camera time offset (ms) to start from: the `init` JSON (ours or koide3's) or else the
-/// `recorded` one (named `edge` in the error), and `time_offset_ms` or else the JSON's, else 0.
-pub fn starting_point(
+/// A recording opened for calibration work: its frames, `indices` spread over them, the names of the
+/// extrinsic's frames, and where to start.
+pub struct Opened {
+    pub source: Source,
+    pub indices: Vec<usize>,
+    pub pano_frame: String,
+    pub lidar_frame: String,
+    /// The `init` JSON's extrinsic (ours or koide3's), else the recorded one.
+    pub start: Isometry3,
+    /// The given camera time offset, else the `init` JSON's, else 0; ms.
+    pub time_offset_ms: f64,
+}
+
+/// Opens `file` and picks `frames` frames evenly and the starting point (see [`Opened`]).
+pub fn open_for_calibration(
+    file: &std::path::Path,
+    frames: usize,
     init: Option<&std::path::Path>,
     time_offset_ms: Option<f64>,
-    recorded: Option<Isometry3>,
-    edge: &str,
-) -> anyhow::Result<(Isometry3, f64)> {
+) -> anyhow::Result<Opened> {
     if let Some(ms) = time_offset_ms
         && !(ms.is_finite() && ms.abs() <= 1000.0)
     {
         bail!("--time-offset-ms {ms}: must be within -1000..=1000");
     }
+    let source = Source::open(file)?;
+    if source.frames.is_empty() {
+        bail!("{} has no panorama frames", file.display());
+    }
+    let indices = evenly_spaced(source.frames.len(), frames);
+    let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
+        recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
     let mut offset_ms = time_offset_ms;
     let start = match init {
         Some(path) => {
@@ -210,9 +229,11 @@ pub fn starting_point(
             }
             files::from_json(&text).with_context(parsed)?.parent_from_child
         }
-        None => recorded.with_context(|| format!("no {edge} in /tf_static (give --init calib.json)"))?,
+        None => recorded.with_context(|| {
+            format!("no {pano_frame}_from_{lidar_frame} in /tf_static (give --init calib.json)")
+        })?,
     };
-    Ok((start, offset_ms.unwrap_or(0.0)))
+    Ok(Opened { source, indices, pano_frame, lidar_frame, start, time_offset_ms: offset_ms.unwrap_or(0.0) })
 }
 
 pub fn run(args: CalibArgs) -> anyhow::Result<()> {
@@ -225,20 +246,9 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     if !(16..=16384).contains(&args.coarsest_width) {
         bail!("--coarsest-width {}: must be within 16..=16384", args.coarsest_width);
     }
-    let source = Source::open(&args.file)?;
-    if source.frames.is_empty() {
-        bail!("{} has no panorama frames", args.file.display());
-    }
+    let Opened { source, indices, pano_frame, lidar_frame, start: init, time_offset_ms: init_time_offset_ms } =
+        open_for_calibration(&args.file, args.frames, args.init.as_deref(), args.time_offset_ms)?;
     let topics = Topics::default();
-    let indices = evenly_spaced(source.frames.len(), args.frames);
-    let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
-        recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
-    let (init, init_time_offset_ms) = starting_point(
-        args.init.as_deref(),
-        args.time_offset_ms,
-        recorded,
-        &format!("{pano_frame}_from_{lidar_frame}"),
-    )?;
     let started = Instant::now();
     let init_time_offset_s = init_time_offset_ms * 1e-3;
     let (result, evaluations) = run_refinement(&source, &indices, &init, init_time_offset_s, &args)?;

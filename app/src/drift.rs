@@ -7,15 +7,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use humanoidpano::calib::delta_between;
-use pipeline::calib::{
-    DriftOptions, RecordedExtrinsic, drift_over_recording, evenly_spaced, recorded_extrinsic,
-};
-use pipeline::source::Source;
+use pipeline::calib::{DriftOptions, drift_over_recording};
 use serde_json::json;
 
 use humanoidpano::calib::cost::Stitch;
 
-use crate::calib::{Regions, parse_regions, parse_stitch, starting_point, stitch_of};
+use crate::calib::{Opened, Regions, open_for_calibration, parse_regions, parse_stitch, stitch_of};
 
 #[derive(Debug, clap::Args)]
 pub struct DriftArgs {
@@ -70,19 +67,8 @@ pub fn run(args: DriftArgs) -> anyhow::Result<()> {
     if !(64..=16384).contains(&args.width) {
         bail!("--width {}: must be within 64..=16384", args.width);
     }
-    let source = Source::open(&args.file)?;
-    if source.frames.is_empty() {
-        bail!("{} has no panorama frames", args.file.display());
-    }
-    let indices = evenly_spaced(source.frames.len(), args.frames);
-    let RecordedExtrinsic { pano_frame, lidar_frame, pano_from_lidar: recorded } =
-        recorded_extrinsic(&source, &indices).context("no frame with a LiDAR scan")?;
-    let (extrinsic, time_offset_ms) = starting_point(
-        args.init.as_deref(),
-        args.time_offset_ms,
-        recorded,
-        &format!("{pano_frame}_from_{lidar_frame}"),
-    )?;
+    let Opened { source, indices, pano_frame, lidar_frame, start: extrinsic, time_offset_ms } =
+        open_for_calibration(&args.file, args.frames, args.init.as_deref(), args.time_offset_ms)?;
     let options = DriftOptions {
         frames: args.frames,
         track: args.track,
