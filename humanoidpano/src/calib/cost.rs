@@ -217,8 +217,9 @@ pub struct CameraTiming {
 /// How a dual-fisheye panorama was stitched: the front and the back lens centre `lens_separation_m` apart
 /// along the camera's x axis (the front one at +x), each lens's image mapped onto a sphere of `radius_m`
 /// about the camera centre. A point at that radius lands where a single centre of projection puts it; a
-/// nearer or farther one is displaced towards the lens axis by up to about `separation / 2 * |1/r - 1/R|`
-/// radians, most at the seams (longitudes +-90 deg), where the two lenses disagree. Deviation from
+/// nearer one is displaced away from its lens's axis and a farther one towards it, by up to about
+/// `separation / 2 * |1/r - 1/R|` radians, most at the seams (longitudes +-90 deg), where the two lenses
+/// disagree. Deviation from
 /// conventions.md's single-centre equirectangular model, used only when the recording states it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Stitch {
