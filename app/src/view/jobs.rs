@@ -11,7 +11,7 @@ use web_time::Instant;
 
 use humanoidpano::Isometry3;
 use humanoidpano::calib::RefineOptions;
-use humanoidpano::calib::cost::CostOptions;
+use humanoidpano::calib::cost::{CostOptions, Stitch};
 use pipeline::calib::{
     DriftOptions, ODOM_FRAME, camera_stitch, drift_over_recording, evenly_spaced, refine_recording,
     write_corrected_copy,
@@ -113,11 +113,7 @@ fn service(shared: Shared, job: Job, wake: impl Fn() + Send + 'static) {
             });
         }
         Job::CalibDrift { pano_from_lidar, time_offset_s, frames, track, status } => {
-            let readout_s = shared.recording.camera_readout_s().unwrap_or(0.0);
-            // A camera record out of range: one centre of projection (the refinement reports it).
-            let stitch = camera_stitch(&shared.recording).unwrap_or_default();
-            let options =
-                DriftOptions { frames, track, time_offset_s, readout_s, stitch, ..DriftOptions::default() };
+            let options = DriftOptions { frames, track, time_offset_s, ..DriftOptions::default() };
             on_thread("drift run", status, wake, move |status| {
                 drift(&shared, &pano_from_lidar, &options, status)
             });
@@ -213,14 +209,13 @@ fn refine(
         )));
     }
     let indices = evenly_spaced(shared.frames.len(), frames.clamp(1, 2000));
-    let stitch = camera_stitch(&shared.recording)
-        .map_err(|e| JobError::refused(format!("the recording's hpano.camera record: {e}")))?;
+    let (readout_s, stitch) = camera_model(&shared.recording)?;
     let options = RefineOptions {
         max_width: max_width.clamp(64, 16384),
         cost: CostOptions { stitch, ..RefineOptions::default().cost },
         translation,
         time_offset,
-        readout_s: shared.recording.camera_readout_s().unwrap_or(0.0),
+        readout_s,
         ..Default::default()
     };
     let started = Instant::now();
@@ -290,12 +285,22 @@ fn refine(
     Ok(())
 }
 
+/// The recording's rolling-shutter readout (s, 0 without one) and stitch; a camera record out of range
+/// refuses the job.
+fn camera_model(recording: &Recording) -> Result<(f64, Stitch), JobError> {
+    let stitch = camera_stitch(recording)
+        .map_err(|e| JobError::refused(format!("the recording's hpano.camera record: {e}")))?;
+    Ok((recording.camera_readout_s().unwrap_or(0.0), stitch))
+}
+
 fn drift(
     shared: &Shared,
     pano_from_lidar: &Isometry3,
     options: &DriftOptions,
     status: &JobStatus<Vec<DriftPoint>>,
 ) -> Result<(), JobError> {
+    let (readout_s, stitch) = camera_model(&shared.recording)?;
+    let options = &DriftOptions { readout_s, stitch, ..*options };
     status.update(|s| s.value = Some(Vec::new()));
     let (truth_at, truth_note) = drift_truth(&shared.recording);
     let truth_deg = |stamp_ns: u64| {
