@@ -218,6 +218,7 @@ fn calib_args(file: &Path, out: &Path, write_mcap: Option<PathBuf>) -> crate::ca
         odom_frame: pipeline::calib::ODOM_FRAME.into(),
         fixed_time_offset: false,
         time_offset_ms: None,
+        time_starts: 3,
     }
 }
 

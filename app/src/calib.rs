@@ -71,6 +71,10 @@ pub struct CalibArgs {
     /// --init JSON's `time_offset_ms`, else 0.
     #[arg(long, allow_hyphen_values = true)]
     pub time_offset_ms: Option<f64>,
+    /// Starts of the time offset search at the coarsest level: the start offset, then 25 ms later,
+    /// earlier, 50 ms later, ... (1..=9); the lowest cost at the next level goes on.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(1..=9))]
+    pub time_starts: u8,
 }
 
 /// The NID's regions, columns x rows, written `COLSxROWS`.
@@ -133,6 +137,7 @@ fn run_refinement(
         translation: !args.rotation_only,
         time_offset: !args.fixed_time_offset,
         readout_s: source.recording.camera_readout_s().unwrap_or(0.0),
+        time_starts: usize::from(args.time_starts),
         ..Default::default()
     };
 

@@ -36,6 +36,14 @@ pub struct RefineOptions {
     pub time_offset: bool,
     /// Initial simplex step of the time offset at the coarsest level, seconds (halved at every finer level).
     pub time_step_s: f64,
+    /// Starts of the time offset search: the reference offset and `time_starts - 1` more, alternately later
+    /// and earlier by multiples of `time_start_spacing_s` (3: the reference, +spacing, -spacing). Each is
+    /// refined with the extrinsic over the first `multi_start_levels` levels; the one with the lowest cost at
+    /// the next level goes on (a 10-frame walk started 34 ms off ended in a wrong valley 24 ms off from one
+    /// start; docs/calibration.md). 1: one start. Only with `time_offset`.
+    pub time_starts: usize,
+    pub time_start_spacing_s: f64,
+    pub multi_start_levels: usize,
     /// Rolling-shutter readout, top row to bottom row, seconds (0: global shutter).
     pub readout_s: f64,
     /// Assess the result (uncertainty and verdict, see [`super::confidence`]) at the finest level; `None`
@@ -56,6 +64,9 @@ impl Default for RefineOptions {
             restarts: 2,
             time_offset: false,
             time_step_s: 0.01,
+            time_starts: 3,
+            time_start_spacing_s: 0.025,
+            multi_start_levels: 1,
             readout_s: 0.0,
             assess: Some(AssessOptions::default()),
         }
@@ -160,6 +171,117 @@ pub fn level_widths(image_width: u32, coarsest: u32, max_width: u32) -> Vec<u32>
     widths
 }
 
+/// `count` starts of the time offset search: `reference`, then alternately later and earlier by multiples of
+/// `spacing_s`.
+pub fn time_starts(reference: f64, count: usize, spacing_s: f64) -> impl Iterator<Item = f64> {
+    (0..count).map(move |k| {
+        let ring = k.div_ceil(2) as f64;
+        let sign = if k % 2 == 1 { 1.0 } else { -1.0 };
+        reference + sign * ring * spacing_s
+    })
+}
+
+/// The bookkeeping of one refinement: progress reports, the cost curve, the evaluation count.
+struct Search<'a> {
+    progress: &'a mut dyn FnMut(&RefineProgress) -> bool,
+    curve: Vec<CostSample>,
+    evaluations: usize,
+    cancelled: bool,
+    levels: usize,
+    budget: usize,
+    readout_s: f64,
+}
+
+impl Search<'_> {
+    fn timing(&self, offset_s: f64) -> CameraTiming {
+        CameraTiming { offset_s, readout_s: self.readout_s }
+    }
+
+    /// Nelder-Mead at one level from `base` and `base_offset`: the better of the minimum and the start, and
+    /// what the level did.
+    fn level(
+        &mut self,
+        cost: &AlignmentCost,
+        level: usize,
+        base: Isometry3,
+        base_offset: f64,
+        options: &RefineOptions,
+    ) -> (Isometry3, f64, LevelSummary) {
+        let width = cost.equirect().width;
+        let rotation_step = options.rotation_step_px * std::f64::consts::TAU / width as f64;
+        let translation_step = options.translation_step_m * 0.5f64.powi(level as i32);
+        let mut steps = vec![rotation_step; 3];
+        if options.translation {
+            steps.extend([translation_step; 3]);
+        }
+        let pose_dims = steps.len();
+        if options.time_offset {
+            steps.push(options.time_step_s * 0.5f64.powi(level as i32));
+        }
+        let to_iso = |x: &[f64]| {
+            let mut d = [0.0; 6];
+            d[..pose_dims].copy_from_slice(&x[..pose_dims]);
+            perturb(&base, &d)
+        };
+        let to_offset = |x: &[f64]| base_offset + x.get(pose_dims).copied().unwrap_or(0.0);
+        let cost_start = cost.cost_timed(&base, Some(&self.timing(base_offset)));
+        let mut best_here = f64::INFINITY;
+        let mut best_iso = base;
+        let mut best_offset = base_offset;
+        let nm = NelderMeadOptions {
+            max_evaluations: options.evaluations_per_level,
+            cost_tolerance: 1e-9,
+            size_tolerance: 0.02,
+            restarts: options.restarts,
+        };
+        let minimum = nelder_mead(
+            |x| {
+                let (iso, time_offset) = (to_iso(x), to_offset(x));
+                let c = cost.cost_timed(&iso, Some(&self.timing(time_offset)));
+                self.evaluations += 1;
+                if c < best_here {
+                    best_here = c;
+                    best_iso = iso;
+                    best_offset = time_offset;
+                }
+                self.curve.push(CostSample { evaluation: self.evaluations, level, best_cost: best_here });
+                let report = RefineProgress {
+                    level,
+                    levels: self.levels,
+                    width,
+                    evaluation: self.evaluations,
+                    evaluation_budget: self.budget,
+                    best_cost: best_here,
+                    best: best_iso,
+                    best_time_offset_s: best_offset,
+                };
+                if (self.progress)(&report) {
+                    Some(c)
+                } else {
+                    self.cancelled = true;
+                    None
+                }
+            },
+            &vec![0.0; steps.len()],
+            &steps,
+            &nm,
+        );
+        let summary = LevelSummary {
+            width,
+            points: cost.point_count(),
+            edge_points: cost.edge_point_count(),
+            evaluations: minimum.evaluations,
+            cost_start,
+            cost_end: minimum.cost.min(cost_start),
+        };
+        if minimum.cost < cost_start {
+            (to_iso(&minimum.x), to_offset(&minimum.x), summary)
+        } else {
+            (base, base_offset, summary)
+        }
+    }
+}
+
 /// Refines `init` to maximise agreement between the panoramas and the LiDAR points of `frames`.
 /// `progress` is called after every evaluation; returning `false` cancels.
 pub fn refine(
@@ -191,15 +313,23 @@ pub fn refine(
         });
     }
     let widths = level_widths(first.grey.width, options.coarsest_width, options.max_width);
-    let budget = widths.len() * options.evaluations_per_level;
     let initial_offset = first.reference_offset_s;
-    let timing_at = |offset_s: f64| CameraTiming { offset_s, readout_s: options.readout_s };
-    let mut estimate = *init;
-    let mut offset = initial_offset;
-    let mut curve = Vec::new();
+    // The starts: the reference offset, then alternately later and earlier.
+    let starts = if options.time_offset { options.time_starts.max(1) } else { 1 };
+    let mut candidates: Vec<(Isometry3, f64)> =
+        time_starts(initial_offset, starts, options.time_start_spacing_s).map(|t| (*init, t)).collect();
+    let multi_levels = if starts > 1 { options.multi_start_levels.min(widths.len()) } else { 0 };
+    let budget = (widths.len() + multi_levels * (starts - 1)) * options.evaluations_per_level;
+    let mut search = Search {
+        progress,
+        curve: Vec::new(),
+        evaluations: 0,
+        cancelled: false,
+        levels: widths.len(),
+        budget,
+        readout_s: options.readout_s,
+    };
     let mut summaries = Vec::new();
-    let mut evaluations = 0usize;
-    let mut cancelled = false;
     let mut finest_cost = None;
     let finest_width = *widths.last().unwrap_or(&1);
     for (level, &width) in widths.iter().enumerate() {
@@ -209,86 +339,50 @@ pub fn refine(
         let share = width as f64 / finest_width.max(1) as f64;
         let cap = options.cost.max_points_per_frame;
         level_cost.max_points_per_frame = ((cap as f64 * share).ceil() as usize).max(cap.min(5000));
-        let cost = AlignmentCost::new(frames, &estimate, width, level_cost)?;
-        let width = cost.equirect().width;
-        let rotation_step = options.rotation_step_px * std::f64::consts::TAU / width as f64;
-        let translation_step = options.translation_step_m * 0.5f64.powi(level as i32);
-        let mut steps = vec![rotation_step; 3];
-        if options.translation {
-            steps.extend([translation_step; 3]);
+        let mut cost = AlignmentCost::new(frames, &candidates[0].0, width, level_cost)?;
+        if candidates.len() > 1 && level >= multi_levels {
+            // The starts have had their levels: the lowest cost at this finer one goes on.
+            let best = candidates
+                .iter()
+                .map(|(iso, offset)| cost.cost_timed(iso, Some(&search.timing(*offset))))
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map_or(0, |(k, _)| k);
+            candidates = vec![candidates[best]];
+            if best != 0 {
+                cost = AlignmentCost::new(frames, &candidates[0].0, width, level_cost)?;
+            }
         }
-        let pose_dims = steps.len();
-        if options.time_offset {
-            steps.push(options.time_step_s * 0.5f64.powi(level as i32));
-        }
-        let (base, base_offset) = (estimate, offset);
-        let to_iso = |x: &[f64]| {
-            let mut d = [0.0; 6];
-            d[..pose_dims].copy_from_slice(&x[..pose_dims]);
-            perturb(&base, &d)
-        };
-        let to_offset = |x: &[f64]| base_offset + x.get(pose_dims).copied().unwrap_or(0.0);
-        let cost_start = cost.cost_timed(&base, Some(&timing_at(base_offset)));
         if level + 1 == widths.len() {
             finest_cost = Some(cost.clone());
         }
-        let mut best_here = f64::INFINITY;
-        let mut best_iso = base;
-        let mut best_offset = base_offset;
-        let nm = NelderMeadOptions {
-            max_evaluations: options.evaluations_per_level,
-            cost_tolerance: 1e-9,
-            size_tolerance: 0.02,
-            restarts: options.restarts,
-        };
-        let minimum = nelder_mead(
-            |x| {
-                let (iso, time_offset) = (to_iso(x), to_offset(x));
-                let c = cost.cost_timed(&iso, Some(&timing_at(time_offset)));
-                evaluations += 1;
-                if c < best_here {
-                    best_here = c;
-                    best_iso = iso;
-                    best_offset = time_offset;
-                }
-                curve.push(CostSample { evaluation: evaluations, level, best_cost: best_here });
-                let report = RefineProgress {
-                    level,
-                    levels: widths.len(),
-                    width,
-                    evaluation: evaluations,
-                    evaluation_budget: budget,
-                    best_cost: best_here,
-                    best: best_iso,
-                    best_time_offset_s: best_offset,
-                };
-                if progress(&report) {
-                    Some(c)
-                } else {
-                    cancelled = true;
-                    None
-                }
-            },
-            &vec![0.0; steps.len()],
-            &steps,
-            &nm,
-        );
-        if minimum.cost < cost_start {
-            estimate = to_iso(&minimum.x);
-            offset = to_offset(&minimum.x);
+        let mut summary = None;
+        for candidate in &mut candidates {
+            let (iso, offset, level_summary) = search.level(&cost, level, candidate.0, candidate.1, options);
+            *candidate = (iso, offset);
+            summary.get_or_insert(level_summary);
+            if search.cancelled {
+                break;
+            }
         }
-        summaries.push(LevelSummary {
-            width,
-            points: cost.point_count(),
-            edge_points: cost.edge_point_count(),
-            evaluations: minimum.evaluations,
-            cost_start,
-            cost_end: minimum.cost.min(cost_start),
-        });
-        if cancelled {
+        summaries.extend(summary);
+        if search.cancelled {
             break;
         }
     }
+    if candidates.len() > 1 {
+        // Every level had all the starts (or a cancel came): the lowest cost at the finest level.
+        if let Some(cost) = &finest_cost {
+            candidates.sort_by(|a, b| {
+                let c =
+                    |(iso, offset): &(Isometry3, f64)| cost.cost_timed(iso, Some(&search.timing(*offset)));
+                c(a).total_cmp(&c(b))
+            });
+        }
+    }
+    let (estimate, offset) = candidates[0];
+    let Search { curve, evaluations, cancelled, .. } = search;
+    let timing_at = |offset_s: f64| CameraTiming { offset_s, readout_s: options.readout_s };
     let finest = match finest_cost {
         Some(c) => c,
         None => AlignmentCost::new(frames, &estimate, *widths.last().unwrap_or(&256), options.cost)?,
@@ -319,4 +413,20 @@ pub fn refine(
         assessment,
     };
     Ok(result.no_worse_than_start(&options.cost))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_time_starts_alternate_later_and_earlier() {
+        let starts: Vec<f64> = time_starts(0.01, 5, 0.025).collect();
+        let expected = [0.01, 0.035, -0.015, 0.06, -0.04];
+        assert_eq!(starts.len(), expected.len());
+        for (a, b) in starts.iter().zip(expected) {
+            assert!((a - b).abs() < 1e-12, "{starts:?}");
+        }
+        assert_eq!(time_starts(0.02, 1, 0.025).collect::<Vec<_>>(), vec![0.02]);
+    }
 }

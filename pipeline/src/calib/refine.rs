@@ -60,6 +60,8 @@ pub fn refine_recording(
         rotation_step_px: 1.0,
         translation_step_m: options.translation_step_m * 0.25,
         time_step_s: options.time_step_s * 0.25,
+        // The first pass chose among the time offset's starts.
+        time_starts: 1,
         ..*options
     };
     let second = refine(&frames, &first.pano_from_lidar, &polish, &mut |p| progress(1, p))?;
