@@ -435,8 +435,7 @@ fn tracked_drift_follows_the_truth_topic() -> Result<()> {
         let mut largest_truth = 0.0f64;
         for step in &steps {
             let t = synthetic::truth::truth_at(&truth, step.score.stamp_ns).context("truth")?;
-            let d = humanoidpano::calib::delta_between(&o.recorded, &t);
-            let true_deg = [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()];
+            let true_deg = humanoidpano::calib::rotation_vector_deg(&o.recorded, &t);
             let tracked = step.score.rotation_vector_deg.context("tracked")?;
             let err = (0..3).map(|k| (tracked[k] - true_deg[k]).powi(2)).sum::<f64>().sqrt();
             let size = true_deg.iter().map(|x| x * x).sum::<f64>().sqrt();

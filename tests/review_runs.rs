@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context as _, Result};
-use humanoidpano::calib::delta_between;
+use humanoidpano::calib::rotation_vector_deg;
 use pipeline::source::Source;
 use review::batch::{Batch, Event, review_all, write_outputs};
 use review::flags::Thresholds;
@@ -179,10 +179,7 @@ fn review_flags_each_run_for_its_reason_at_its_frames() -> Result<()> {
     let scored: Vec<&review::FrameRow> = r.frames.iter().filter(|f| f.drift_deg.is_some()).collect();
     let truth: Vec<[f64; 3]> = scored
         .iter()
-        .map(|f| {
-            let d = delta_between(&recorded, &drift_world.pano_from_lidar(f.stamp_ns));
-            [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]
-        })
+        .map(|f| rotation_vector_deg(&recorded, &drift_world.pano_from_lidar(f.stamp_ns)))
         .collect();
     let centre = [0, 1, 2].map(|a| {
         let mut v: Vec<f64> = truth.iter().map(|t| t[a]).collect();

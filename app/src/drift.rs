@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
-use humanoidpano::calib::delta_between;
+use humanoidpano::calib::rotation_vector_deg;
 use pipeline::calib::{DriftOptions, drift_over_recording};
 use serde_json::json;
 
@@ -96,11 +96,10 @@ pub fn run(args: DriftArgs) -> anyhow::Result<()> {
         &mut |step| {
             bar.set_position(step.done as u64);
             let s = step.score;
-            let true_deg =
-                truth.as_deref().and_then(|t| synthetic::truth::truth_at(t, s.stamp_ns)).map(|t| {
-                    let d = delta_between(&extrinsic, &t);
-                    [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]
-                });
+            let true_deg = truth
+                .as_deref()
+                .and_then(|t| synthetic::truth::truth_at(t, s.stamp_ns))
+                .map(|t| rotation_vector_deg(&extrinsic, &t));
             let error_deg = match (s.rotation_vector_deg, true_deg) {
                 (Some(v), Some(t)) => Some((0..3).map(|k| (v[k] - t[k]).powi(2)).sum::<f64>().sqrt()),
                 _ => None,

@@ -304,10 +304,7 @@ fn drift(
     status.update(|s| s.value = Some(Vec::new()));
     let (truth_at, truth_note) = drift_truth(&shared.recording);
     let truth_deg = |stamp_ns: u64| {
-        truth_at(stamp_ns).map(|t| {
-            let d = humanoidpano::calib::delta_between(pano_from_lidar, &t);
-            [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]
-        })
+        truth_at(stamp_ns).map(|t| humanoidpano::calib::rotation_vector_deg(pano_from_lidar, &t))
     };
     drift_over_recording(
         &shared.recording,

@@ -42,6 +42,12 @@ pub fn delta_between(from: &Isometry3, to: &Isometry3) -> [f64; 6] {
     [axis.x, axis.y, axis.z, t.x, t.y, t.z]
 }
 
+/// The rotation part of [`delta_between`] in degrees: the rotation vector that turns `from` into `to`.
+pub fn rotation_vector_deg(from: &Isometry3, to: &Isometry3) -> [f64; 3] {
+    let d = delta_between(from, to);
+    [d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]
+}
+
 /// Rotation (degrees) and translation (metres) error of an estimate against the truth.
 pub fn error_deg_m(estimate: &Isometry3, truth: &Isometry3) -> (f64, f64) {
     let (angle, _) = truth.distance_to(estimate);
@@ -65,5 +71,9 @@ mod tests {
         let expected = DVec3::new(0.01, -0.03, 0.02).length().to_degrees();
         assert!((deg - expected).abs() < 1e-9 && (m - DVec3::new(0.004, -0.02, 0.05).length()).abs() < 1e-12);
         assert_eq!(perturb(&base, &[0.0; 6]), base);
+        let v = rotation_vector_deg(&base, &moved);
+        for (a, b) in v.iter().zip(&delta[..3]) {
+            assert!((a - b.to_degrees()).abs() < 1e-9, "{v:?}");
+        }
     }
 }
