@@ -105,23 +105,23 @@ pub fn run(args: DriftArgs) -> anyhow::Result<()> {
                 _ => None,
             };
             errors.extend(error_deg);
-            rows.push(json!({
-                "index": step.index,
-                "stamp_ns": s.stamp_ns,
-                "nid": s.nid,
-                "points": s.points,
-                "rotation_vector_deg": s.rotation_vector_deg,
-                "rotation_offset_deg": s.rotation_offset_deg,
-                "truth_rotation_vector_deg": true_deg,
-                "truth_error_deg": error_deg,
-            }));
+            rows.push(Row {
+                index: step.index,
+                stamp_ns: s.stamp_ns,
+                nid: s.nid,
+                points: s.points,
+                rotation_vector_deg: s.rotation_vector_deg,
+                rotation_offset_deg: s.rotation_offset_deg,
+                truth_rotation_vector_deg: true_deg,
+                truth_error_deg: error_deg,
+            });
         },
         &|| false,
     )
     .context("drift run")?;
     bar.finish_and_clear();
-    let nids = rows.iter().filter_map(|r| r["nid"].as_f64()).collect();
-    let offsets = rows.iter().filter_map(|r| r["rotation_offset_deg"].as_f64()).collect();
+    let nids = rows.iter().map(|r| r.nid).collect();
+    let offsets = rows.iter().filter_map(|r| r.rotation_offset_deg).collect();
     let summary = json!({
         "frames": rows.len(),
         "nid_median_max": median_max(nids),
@@ -146,12 +146,11 @@ pub fn run(args: DriftArgs) -> anyhow::Result<()> {
         rows.len()
     );
     for r in &rows {
-        let mut line = format!("  frame {:>6}  NID {:.4}", r["index"], r["nid"].as_f64().unwrap_or(f64::NAN));
-        if let Some(v) = r["rotation_vector_deg"].as_array() {
-            let v: Vec<f64> = v.iter().filter_map(serde_json::Value::as_f64).collect();
+        let mut line = format!("  frame {:>6}  NID {:.4}", r.index, r.nid);
+        if let Some(v) = r.rotation_vector_deg {
             line += &format!("  rotation {:+.3} {:+.3} {:+.3} deg", v[0], v[1], v[2]);
         }
-        if let Some(e) = r["truth_error_deg"].as_f64() {
+        if let Some(e) = r.truth_error_deg {
             line += &format!("  vs truth {e:.3} deg");
         }
         println!("{line}");
@@ -160,6 +159,19 @@ pub fn run(args: DriftArgs) -> anyhow::Result<()> {
         println!("  tracked rotation vs /synth/truth/tf: median {median:.3} deg, worst {max:.3} deg");
     }
     Ok(())
+}
+
+/// One frame of the output (a row of the JSON's `rows`).
+#[derive(serde::Serialize)]
+struct Row {
+    index: usize,
+    stamp_ns: u64,
+    nid: f64,
+    points: usize,
+    rotation_vector_deg: Option<[f64; 3]>,
+    rotation_offset_deg: Option<f64>,
+    truth_rotation_vector_deg: Option<[f64; 3]>,
+    truth_error_deg: Option<f64>,
 }
 
 #[cfg(test)]
